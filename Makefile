@@ -1,0 +1,36 @@
+# forcevision: `make run` sets up what is missing and runs the main job; `make test` runs the default suite.
+PYTHON ?= python3
+PIP ?= $(PYTHON) -m pip
+STAMP := .cache/install.stamp
+
+.PHONY: install run test test-slow lint bench clean
+
+# torch/torchvision first, pinned to the pair that installs from local files here (a CUDA build that
+# also runs on CPUs); then the package itself, editable, with the dev tools.
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c "import torch, torchvision, lightning, hydra, torchmetrics, cv2, rich, matplotlib, pytest, ruff, hypothesis" 2>/dev/null \
+	  || $(PIP) install "torch==2.14.1" "torchvision==0.29.1"
+	@$(PYTHON) -c "import forcevision, lightning, hydra, torchmetrics, cv2, wandb, rich, matplotlib, pytest, hypothesis" 2>/dev/null \
+	  && $(PYTHON) -c "import importlib.metadata as m; m.distribution('forcevision')" 2>/dev/null \
+	  || $(PIP) install -e ".[dev]"
+	@mkdir -p $(dir $(STAMP)) && touch $(STAMP)
+
+install: $(STAMP)
+
+run: install
+	$(PYTHON) -m forcevision experiment=rpctcn_liver
+
+test: install
+	$(PYTHON) -m pytest -q -m "not slow"
+
+test-slow: install
+	$(PYTHON) -m pytest -q -m slow
+
+lint: install
+	$(PYTHON) -m ruff check forcevision tests plugins bench
+
+bench: install
+	$(PYTHON) bench/extract_features.py
+
+clean:
+	rm -rf outputs multirun .cache .pytest_cache

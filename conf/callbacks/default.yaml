@@ -1,0 +1,14 @@
+model_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: best
+  monitor: val/mae
+  mode: min
+  save_top_k: 1
+  save_last: false
+  auto_insert_metric_name: false
+early_stopping:
+  _target_: lightning.pytorch.callbacks.EarlyStopping
+  monitor: val/mae
+  mode: min
+  patience: 15

@@ -1,0 +1,2 @@
+# A small 2-D CNN on the depth image.
+name: depth_cnn

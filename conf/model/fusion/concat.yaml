@@ -1,0 +1,2 @@
+# Concatenate modality features (out_dim = sum, derived).
+name: concat

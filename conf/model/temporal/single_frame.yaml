@@ -1,0 +1,2 @@
+# The target frame only (no temporal context).
+name: single_frame

@@ -1,0 +1,80 @@
+"""Per-frame model inputs from recordings: the tensors each modality's encoder consumes.
+
+One place converts stored arrays to model inputs (RGB HWC uint8 → CHW, depth units → metres,
+depth → normalised point cloud), shared by feature extraction, window datasets and live inference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from forcevision.data.geometry import depth_frames_to_points
+from forcevision.data.recording import Recording
+
+
+@dataclass(frozen=True)
+class PointCloudSpec:
+    """How depth frames become point clouds (stored in checkpoints so inference does the same)."""
+
+    n: int = 2048
+    sampling: str = "stride"
+    centring: str = "reference"
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any] | None) -> PointCloudSpec:
+        """Build from the ``data.points`` config node, naming a bad key."""
+        cfg = dict(cfg or {})
+        unknown = set(cfg) - {"n", "sampling", "centring"}
+        if unknown:
+            raise ValueError(f"data.points: unknown key(s) {sorted(unknown)}; valid: n, sampling, centring")
+        return cls(**cfg)
+
+
+def frame_inputs(
+    recording: Recording, frames: np.ndarray, keys: Iterable[str], points: PointCloudSpec
+) -> dict[str, np.ndarray]:
+    """Model inputs of ``frames`` of one recording for the modalities in ``keys``.
+
+    rgb → uint8 [n, 3, H, W]; depth → float32 [n, 1, h, w] metres; points → float32 [n, P, 3];
+    state → float32 [n, S].
+    """
+    frames = np.asarray(frames, dtype=np.int64)
+    out: dict[str, np.ndarray] = {}
+    for key in keys:
+        if key == "rgb":
+            out["rgb"] = np.ascontiguousarray(recording.rgb[frames].transpose(0, 3, 1, 2))
+        elif key == "depth":
+            out["depth"] = (recording.depth[frames].astype(np.float32) * recording.depth_scale)[:, None]
+        elif key == "points":
+            out["points"] = depth_frames_to_points(
+                recording.depth[frames],
+                recording.depth_scale,
+                recording.intrinsics,
+                n_points=points.n,
+                sampling=points.sampling,
+                centring=points.centring,
+            ).astype(np.float32)
+        elif key == "state":
+            if recording.state is None:
+                raise ValueError(
+                    f"recording '{recording.name}' has no robot state, but an encoder needs 'state'"
+                )
+            out["state"] = recording.state[frames].astype(np.float32)
+        else:
+            raise ValueError(f"unknown modality '{key}'")
+    return out
+
+
+def needed_frames(
+    targets: Sequence[tuple[int, np.ndarray]], lookbehind: int, lookahead: int
+) -> dict[int, np.ndarray]:
+    """Every frame that any window of the given targets touches, per recording (sorted, unique)."""
+    offsets = np.arange(-lookbehind, lookahead + 1)
+    out: dict[int, list[np.ndarray]] = {}
+    for rec, tgt in targets:
+        out.setdefault(rec, []).append((np.asarray(tgt)[:, None] + offsets[None]).ravel())
+    return {rec: np.unique(np.concatenate(parts)) for rec, parts in out.items()}

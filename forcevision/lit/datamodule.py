@@ -1,0 +1,131 @@
+"""ForceDataModule: recordings → leakage-aware splits of target frames → window batches."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import lightning as L
+import numpy as np
+from torch.utils.data import DataLoader
+
+from forcevision.data.datasets import WindowDataset
+from forcevision.data.frames import PointCloudSpec, needed_frames
+from forcevision.data.loading import load_recordings
+from forcevision.data.recording import Recording
+from forcevision.data.splits import split_recordings
+from forcevision.data.windows import WindowSpec
+
+SPLITS = ("train", "val", "test")
+
+
+class ForceDataModule(L.LightningDataModule):
+    """Loads recordings once, splits their target frames, serves windows of frames or cached features.
+
+    The window (frames before and after each target) comes from the temporal head, so the data never
+    restates a model dimension.
+    """
+
+    def __init__(
+        self,
+        data: Mapping[str, Any],
+        lookbehind: int,
+        lookahead: int,
+        keys: Sequence[str],
+        recordings: Sequence[Recording] | None = None,
+    ) -> None:
+        super().__init__()
+        self.cfg = dict(data)
+        self.spec = WindowSpec(lookbehind=lookbehind, lookahead=lookahead)
+        self.keys = tuple(sorted(keys))
+        self.points = PointCloudSpec.from_config(self.cfg.get("points"))
+        self.batch_size = int(self.cfg.get("batch_size", 32))
+        self.num_workers = int(self.cfg.get("num_workers", 0))
+        self._recordings = list(recordings) if recordings is not None else None
+        self.splits: dict[str, list[tuple[int, np.ndarray]]] = {}
+        self.features: list[dict[str, np.ndarray]] | None = None
+
+    # -- set-up -------------------------------------------------------------------------------
+    @property
+    def recordings(self) -> list[Recording]:
+        """The recordings (loaded on first use)."""
+        if self._recordings is None:
+            self._recordings = load_recordings(self.cfg)
+        return self._recordings
+
+    def setup(self, stage: str | None = None) -> None:
+        """Split target frames (idempotent)."""
+        if self.splits:
+            return
+        split = dict(self.cfg.get("split") or {})
+        method = split.get("method", "blocked")
+        default_fractions = (0.8, 0.05, 0.15) if method == "random" else (0.7, 0.1, 0.2)
+        self.splits = split_recordings(
+            self.recordings,
+            self.spec,
+            method=method,
+            margin=int(self.cfg.get("margin", 0)),
+            fractions=tuple(split.get("fractions") or default_fractions),
+            seed=int(split.get("seed", 0)),
+            gap=split.get("gap"),
+        )
+
+    def targets(self, split: str) -> np.ndarray:
+        """Reference forces (N) of a split's target frames, in dataset order."""
+        self.setup()
+        parts = [self.recordings[r].target[idx] for r, idx in self.splits[split]]
+        return np.concatenate(parts) if parts else np.zeros(0, np.float32)
+
+    @property
+    def max_abs_force(self) -> float:
+        """Largest |force| over every frame of every recording (the paper's percent-of-max divisor)."""
+        return float(max(np.abs(r.target).max() for r in self.recordings))
+
+    def frames_needed(self, splits: Sequence[str] = SPLITS) -> dict[int, np.ndarray]:
+        """Frames any window of the given splits touches, per recording."""
+        self.setup()
+        pairs = [pair for s in splits for pair in self.splits[s]]
+        return needed_frames(pairs, self.spec.lookbehind, self.spec.lookahead)
+
+    def training_frames(self) -> dict[int, np.ndarray]:
+        """Frames inside training windows (statistics must come from these only)."""
+        return self.frames_needed(("train",))
+
+    def use_features(self, features: list[dict[str, np.ndarray]]) -> None:
+        """Serve cached per-frame features instead of raw frames (staged training)."""
+        self.features = features
+
+    # -- loaders ------------------------------------------------------------------------------
+    def dataset(self, split: str) -> WindowDataset:
+        """Windows of one split."""
+        self.setup()
+        return WindowDataset(
+            self.recordings,
+            self.splits[split],
+            self.spec.lookbehind,
+            self.spec.lookahead,
+            keys=self.keys,
+            points=self.points,
+            features=self.features,
+        )
+
+    def loader(self, split: str, shuffle: bool = False) -> DataLoader:
+        """A DataLoader over one split."""
+        workers = 0 if self.features is not None else self.num_workers
+        return DataLoader(
+            self.dataset(split),
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=workers,
+            persistent_workers=workers > 0,
+            drop_last=False,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self.loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self.loader("val")
+
+    def test_dataloader(self) -> list[DataLoader]:
+        return [self.loader("val"), self.loader("test")]

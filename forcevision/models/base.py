@@ -1,0 +1,56 @@
+"""The three component contracts: per-frame encoders, fusion ops and temporal heads.
+
+Shapes: an encoder maps one modality of N frames ``[N, ...] → [N, out_dim]``; a fusion op maps
+``{slot: [B, T, D_m]} → [B, T, out_dim]``; a temporal head maps ``[B, receptive_field, in_dim] → [B]``
+and declares how many future frames (``lookahead``) its window needs.
+
+Modality tensors as the data layer delivers them:
+- ``rgb``: uint8 ``[N, 3, H, W]`` in RGB order (encoders do their own scaling / normalisation);
+- ``depth``: float32 ``[N, 1, h, w]`` in metres, 0 where invalid;
+- ``points``: float32 ``[N, P, 3]``, normalised to the unit sphere;
+- ``state``: float32 ``[N, S]`` robot state.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from torch import Tensor, nn
+
+MODALITIES = ("rgb", "depth", "points", "state")
+
+
+class Encoder(nn.Module):
+    """A per-frame encoder of one modality."""
+
+    input_key: ClassVar[str] = "rgb"
+    out_dim: int
+    #: whether pretrained weights were actually loaded (recorded in metrics.json)
+    pretrained_loaded: bool = False
+
+    def forward(self, x: Tensor) -> Tensor:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class Fusion(nn.Module):
+    """Combines per-modality feature sequences into one sequence."""
+
+    out_dim: int
+
+    def forward(self, features: dict[str, Tensor]) -> Tensor:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class TemporalHead(nn.Module):
+    """Maps a window of fused features to the force of its target frame."""
+
+    receptive_field: int
+    lookahead: int
+
+    @property
+    def lookbehind(self) -> int:
+        """Past frames the window needs before the target frame."""
+        return self.receptive_field - 1 - self.lookahead
+
+    def forward(self, x: Tensor) -> Tensor:  # pragma: no cover - interface
+        raise NotImplementedError

@@ -1,0 +1,122 @@
+"""ForceEstimator: routes batch keys to encoders by their ``input_key``, fuses, applies the temporal head.
+
+Built only from component configs, so a checkpoint's hyper-parameters rebuild it with no code named
+in them. All dimensions are derived: encoders declare ``out_dim``, the fusion op receives them and
+declares its own, the head receives that.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from forcevision.models.base import MODALITIES, Encoder, Fusion, TemporalHead
+from forcevision.registry import ENCODERS, FUSIONS, TEMPORAL_HEADS
+
+
+class FeatureStandardiser(nn.Module):
+    """Per-dimension (x − mean) / std with statistics stored as buffers (saved in checkpoints)."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+
+    def set_statistics(self, mean: Tensor, std: Tensor) -> None:
+        """Use these statistics (std clamped away from zero)."""
+        self.mean.copy_(mean.to(self.mean))
+        self.std.copy_(std.to(self.std).clamp_min(1e-6))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return (x - self.mean) / self.std
+
+
+class ForceEstimator(nn.Module):
+    """encoders → fusion → temporal head; predicts the (normalised) force of each window's target."""
+
+    def __init__(
+        self,
+        encoders: Mapping[str, Mapping[str, Any]],
+        fusion: Mapping[str, Any],
+        temporal: Mapping[str, Any],
+    ) -> None:
+        super().__init__()
+        if not encoders:
+            raise ValueError("model.encoders: at least one encoder is needed")
+        self.encoders = nn.ModuleDict(
+            {slot: ENCODERS.build(cfg, config_key=f"model.encoders.{slot}") for slot, cfg in encoders.items()}
+        )
+        for slot, enc in self.encoders.items():
+            if getattr(enc, "input_key", None) not in MODALITIES:
+                raise ValueError(
+                    f"model.encoders.{slot}: encoder '{getattr(enc, 'component_name', slot)}' declares "
+                    f"input_key {getattr(enc, 'input_key', None)!r}; expected one of {MODALITIES}"
+                )
+        in_dims = {slot: int(enc.out_dim) for slot, enc in self.encoders.items()}
+        self.fusion: Fusion = FUSIONS.build(fusion, config_key="model.fusion", in_dims=in_dims)
+        self.temporal: TemporalHead = TEMPORAL_HEADS.build(
+            temporal, config_key="model.temporal", in_dim=int(self.fusion.out_dim)
+        )
+        self.standardisers = nn.ModuleDict({slot: FeatureStandardiser(d) for slot, d in in_dims.items()})
+
+    # -- what the data layer must deliver -----------------------------------------------------
+    @property
+    def input_keys(self) -> set[str]:
+        """Modalities the encoders consume (e.g. ``{"rgb", "points"}``)."""
+        return {enc.input_key for enc in self.encoders.values()}
+
+    @property
+    def lookbehind(self) -> int:
+        """Past frames the head's window needs."""
+        return int(self.temporal.lookbehind)
+
+    @property
+    def lookahead(self) -> int:
+        """Future frames the head's window needs (7 for the paper's centred 15-frame window)."""
+        return int(self.temporal.lookahead)
+
+    @property
+    def out_dims(self) -> dict[str, int]:
+        """Feature width per encoder slot."""
+        return {slot: int(enc.out_dim) for slot, enc in self.encoders.items()}
+
+    def encoder_slots(self) -> dict[str, Encoder]:
+        """Encoders by slot name."""
+        return dict(self.encoders.items())
+
+    # -- forward ------------------------------------------------------------------------------
+    def encode_frames(self, slot: str, frames: Tensor) -> Tensor:
+        """Encode N frames of one slot's modality: ``[N, ...] → [N, D]``."""
+        return self.encoders[slot](frames)
+
+    def encode(self, batch: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """Encode windows of raw frames: each ``batch[input_key]`` is ``[B, T, ...]`` → ``{slot: [B, T, D]}``."""
+        out = {}
+        for slot, enc in self.encoders.items():
+            x = batch[enc.input_key]
+            b, t = x.shape[:2]
+            out[slot] = enc(x.reshape(b * t, *x.shape[2:])).reshape(b, t, -1)
+        return out
+
+    def head(self, features: Mapping[str, Tensor]) -> Tensor:
+        """Standardise, fuse and apply the temporal head: ``{slot: [B, T, D]} → [B]``."""
+        normed = {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
+        return self.temporal(self.fusion(normed))
+
+    def forward(self, batch: Mapping[str, Tensor]) -> Tensor:
+        """Raw frames (or cached ``features``) → normalised force per window."""
+        if "features" in batch:
+            return self.head(batch["features"])
+        return self.head(self.encode(batch))
+
+    def extra_loss(self) -> Tensor | float:
+        """Regularisers components ask for (e.g. PointNet's feature-transform orthogonality)."""
+        total: Tensor | float = 0.0
+        for enc in self.encoders.values():
+            reg = getattr(enc, "regularisation_loss", None)
+            if callable(reg) and any(p.requires_grad for p in enc.parameters()):
+                total = total + reg()
+        return total

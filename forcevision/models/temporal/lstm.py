@@ -1,0 +1,71 @@
+"""LSTM temporal head over a centred (or causal, past-only) window of fused features."""
+
+from __future__ import annotations
+
+from torch import Tensor, nn
+
+from forcevision.models.temporal._common import WindowedHead, centred_lookahead, check_positive
+from forcevision.registry import TEMPORAL_HEADS
+
+__all__ = ["LSTMHead"]
+
+
+@TEMPORAL_HEADS.register("lstm")
+class LSTMHead(WindowedHead):
+    """Optional per-frame projection, a stacked LSTM over the window, and a linear read-out.
+
+    Windows: ``causal=False`` centres the window on the target (lookahead ``window // 2``, window
+    odd); ``causal=True`` uses the ``window`` past frames ending at the target (lookahead 0).
+
+    Read-out: a unidirectional LSTM predicts from its *last* step's output, which has seen the whole
+    window (for a causal window the last step is the target itself). A bidirectional LSTM predicts
+    from its output at the target frame's position (index ``window − 1 − lookahead``), where the
+    forward direction has seen frames up to the target and the backward one frames from it, so
+    together they cover the window.
+    """
+
+    def __init__(
+        self,
+        in_dim: int,
+        window: int = 15,
+        hidden: int = 256,
+        layers: int = 2,
+        proj_dim: int | None = 256,
+        bidirectional: bool = False,
+        causal: bool = False,
+        dropout: float = 0.0,
+    ) -> None:
+        super().__init__()
+        head = "lstm"
+        self.in_dim = check_positive("in_dim", in_dim, head)
+        check_positive("window", window, head)
+        check_positive("hidden", hidden, head)
+        check_positive("layers", layers, head)
+        if not 0.0 <= dropout < 1.0:
+            raise ValueError(f"{head}: 'dropout' must be in [0, 1), got {dropout}")
+        self.causal = bool(causal)
+        self.bidirectional = bool(bidirectional)
+        self.receptive_field = window
+        self.lookahead = 0 if self.causal else centred_lookahead(window, head)
+        if proj_dim is None:
+            self.proj: nn.Module = nn.Identity()
+            lstm_in = in_dim
+        else:
+            self.proj = nn.Linear(in_dim, check_positive("proj_dim", proj_dim, head))
+            lstm_in = proj_dim
+        self.lstm = nn.LSTM(
+            lstm_in,
+            hidden,
+            num_layers=layers,
+            batch_first=True,
+            bidirectional=self.bidirectional,
+            dropout=dropout if layers > 1 else 0.0,
+        )
+        self.drop = nn.Dropout(dropout)
+        self.out = nn.Linear(hidden * (2 if self.bidirectional else 1), 1)
+        #: index of the window step whose output feeds the read-out
+        self.readout_index = window - 1 - self.lookahead if self.bidirectional else window - 1
+
+    def _forward_window(self, x: Tensor) -> Tensor:
+        h, _ = self.lstm(self.proj(x))  # [B, T, H·dirs]
+        return self.out(self.drop(h[:, self.readout_index])).squeeze(-1)

@@ -1,0 +1,1 @@
+"""Synthetic RGB-D + force data: a fast procedural stand-in now, a physically based benchmark later."""

@@ -1,0 +1,220 @@
+"""Train and evaluate one composition: ``python -m forcevision experiment=rpctcn_liver [overrides]``.
+
+``run(cfg)`` holds the logic (callable from tests and sweeps); ``main()`` is the thin Hydra entry.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from forcevision import discovery
+from forcevision.baselines import median_predictions, nearest_frame_predictions
+from forcevision.config import to_container
+from forcevision.data.features import extract_features, feature_statistics
+from forcevision.lit.datamodule import ForceDataModule
+from forcevision.lit.module import EVAL_SPLITS, ForceLitModule
+from forcevision.metrics import evaluate_arrays
+from forcevision.models.estimator import ForceEstimator
+from forcevision.outputs import atomic_write_text, write_metrics, write_predictions
+
+TRAIN_MODES = ("staged", "end_to_end")
+
+
+def _instantiate_all(node: Any) -> list[Any]:
+    from hydra.utils import instantiate
+
+    if not node:
+        return []
+    return [instantiate(v) for v in node.values() if v and "_target_" in v]
+
+
+def _output_dir(cfg: DictConfig) -> Path:
+    try:
+        return Path(cfg.paths.output_dir)
+    except Exception:  # noqa: BLE001 - outside a Hydra run (e.g. compose() in tests)
+        return Path(cfg.get("output_dir", "outputs/run"))
+
+
+def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
+    """Build the estimator, the data module and the Lightning module (staged: fill the feature cache)."""
+    if cfg.train_mode not in TRAIN_MODES:
+        raise ValueError(f"train_mode: unknown mode '{cfg.train_mode}'; valid: {', '.join(TRAIN_MODES)}")
+    discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
+    model_cfg = to_container(cfg.model)
+    estimator = ForceEstimator(**model_cfg)
+    dm = ForceDataModule(
+        to_container(cfg.data), estimator.lookbehind, estimator.lookahead, estimator.input_keys
+    )
+    dm.setup()
+    train_forces = dm.targets("train")
+    module = ForceLitModule(
+        model=model_cfg,
+        optim=to_container(cfg.optim),
+        loss=cfg.loss,
+        target_mean=float(train_forces.mean()) if cfg.normalise_target else 0.0,
+        target_std=float(train_forces.std()) if cfg.normalise_target else 1.0,
+        max_abs_force=dm.max_abs_force,
+        bin_width=float(cfg.metrics.bin_width),
+        points=to_container(cfg.data.points),
+        plugins=discovery.loaded_plugins(),
+        pretrained={slot: bool(enc.pretrained_loaded) for slot, enc in estimator.encoders.items()},
+        estimator=estimator,
+    )
+    if cfg.train_mode == "staged":
+        estimator.encoders.requires_grad_(False)
+        features = extract_features(
+            estimator,
+            dm.recordings,
+            dm.frames_needed(),
+            dm.points,
+            batch_size=int(cfg.extract.batch_size),
+            device=str(cfg.extract.device),
+            precision=str(cfg.extract.precision),
+            num_workers=int(cfg.extract.num_workers),
+        )
+        for slot, (mean, std) in feature_statistics(features, dm.training_frames()).items():
+            estimator.standardisers[slot].set_statistics(mean, std)
+        dm.use_features(features)
+    return module, dm
+
+
+def _prediction_rows(module: ForceLitModule, dm: ForceDataModule) -> list[dict[str, Any]]:
+    rows = []
+    for split in EVAL_SPLITS:
+        for chunk in module.eval_predictions.get(split, []):
+            for rec, frame, t, ref, pred in zip(
+                chunk["recording"].tolist(),
+                chunk["frame"].tolist(),
+                chunk["t"].tolist(),
+                chunk["reference"].tolist(),
+                chunk["prediction"].tolist(),
+                strict=True,
+            ):
+                rows.append(
+                    {
+                        "split": split,
+                        "recording": dm.recordings[rec].name,
+                        "frame": frame,
+                        "t": t,
+                        "reference": f"{ref:.6f}",
+                        "prediction": f"{pred:.6f}",
+                    }
+                )
+    return rows
+
+
+def baselines(dm: ForceDataModule, bin_width: float) -> dict[str, dict[str, Any]]:
+    """The vision-free baselines on the val and test splits, scored like the model."""
+    train_forces = dm.targets("train")
+    out: dict[str, dict[str, Any]] = {"median": {}, "nearest_frame": {}}
+    for split in EVAL_SPLITS:
+        ref = dm.targets(split)
+        med = median_predictions(train_forces, len(ref))
+        near = nearest_frame_predictions(dm.recordings, dm.splits["train"], dm.splits[split], float(med[0]))
+        out["median"][split] = evaluate_arrays(ref, med, dm.max_abs_force, bin_width)
+        out["nearest_frame"][split] = evaluate_arrays(ref, near, dm.max_abs_force, bin_width)
+    return out
+
+
+def _print_summary(metrics: dict[str, Any], paths: dict[str, Path]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="force estimation (N)")
+    for col in ("model / baseline", "split", "MAE", "% of max", "Pearson r", "n"):
+        table.add_column(col)
+
+    def fmt(x: Any, spec: str) -> str:
+        return "—" if x is None else format(x, spec)
+
+    rows = [("model", metrics)] + [(f"baseline: {k}", v) for k, v in metrics["baselines"].items()]
+    for label, block in rows:
+        for split in EVAL_SPLITS:
+            if split in block:
+                m = block[split]
+                table.add_row(
+                    label,
+                    split,
+                    fmt(m["mae"], ".3f"),
+                    fmt(m["percent_of_max"], ".2f"),
+                    fmt(m["pearson_r"], ".3f"),
+                    str(m["n"]),
+                )
+    console = Console()
+    console.print(table)
+    for name, path in paths.items():
+        console.print(f"{name}: {path}", soft_wrap=True, highlight=False)
+
+
+def run(cfg: DictConfig) -> dict[str, Any]:
+    """Train, evaluate val and test with the best checkpoint, write the run outputs; return metrics."""
+    started = time.perf_counter()
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    out_dir = _output_dir(cfg)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    config_path = atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    module, dm = prepare(cfg)
+
+    from hydra.utils import instantiate
+
+    trainer: L.Trainer = instantiate(
+        cfg.trainer,
+        callbacks=_instantiate_all(cfg.get("callbacks")),
+        logger=_instantiate_all(cfg.get("logger")) or False,
+    )
+    trainer.fit(module, datamodule=dm)
+    best = getattr(trainer.checkpoint_callback, "best_model_path", "") if trainer.checkpoint_callback else ""
+    if best:
+        state = torch.load(best, map_location=module.device, weights_only=False)["state_dict"]
+        module.load_state_dict(state)
+    trainer.test(module, dataloaders=dm.test_dataloader(), verbose=False)
+
+    metrics: dict[str, Any] = dict(module.eval_results)
+    metrics["baselines"] = baselines(dm, float(cfg.metrics.bin_width))
+    metrics["pretrained"] = dict(module.hparams.pretrained)
+    metrics["max_abs_force"] = dm.max_abs_force
+    metrics["split"] = {
+        "method": str(cfg.data.split.method),
+        **{s: int(sum(len(i) for _, i in dm.splits[s])) for s in ("train", "val", "test")},
+    }
+    metrics["train_mode"] = str(cfg.train_mode)
+    metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
+    paths = {
+        "config": config_path,
+        "metrics": write_metrics(out_dir / "metrics.json", metrics),
+        "predictions": write_predictions(out_dir / "predictions.csv", _prediction_rows(module, dm)),
+    }
+    if best:
+        paths["checkpoint"] = Path(best)
+    _print_summary(metrics, paths)
+    return metrics
+
+
+def _hydra_entry(cfg: DictConfig) -> float | None:
+    metrics = run(cfg)
+    test = metrics.get("test") or {}
+    value = test.get("mae")
+    return float(value) if value is not None and np.isfinite(value) else None
+
+
+def main() -> None:
+    """Console entry: discover plugins, expose their components as config options, run Hydra."""
+    import hydra
+
+    from forcevision.config import register_component_configs
+    from forcevision.paths import config_dir
+
+    discovery.discover()
+    register_component_configs()
+    hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")(_hydra_entry)()
+
+
+if __name__ == "__main__":
+    main()

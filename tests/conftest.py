@@ -1,0 +1,52 @@
+"""Shared test helpers: paths, Hydra composition of the real config tree, and the shared real data."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = (REPO / ".." / "shared").resolve()
+LIVER_SAMPLE = SHARED / "data" / "gao2018-liver-1-1"
+
+# tests never reach the network: pretrained weights resolve offline (auto → random init, with a warning)
+os.environ.setdefault("FORCEVISION_OFFLINE", "1")
+
+
+def compose_train(overrides: list[str], output_dir: Path):
+    """Compose conf/train.yaml like the CLI does, with the run dir set to ``output_dir``."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    from forcevision.config import register_component_configs
+    from forcevision.paths import config_dir
+
+    register_component_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=overrides, return_hydra_config=True)
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(output_dir)
+        cfg.hydra.runtime.cwd = str(REPO)
+        cfg.hydra.job.num = 0
+    HydraConfig.instance().set_config(cfg)
+    return cfg
+
+
+@pytest.fixture
+def compose(tmp_path):
+    """``compose(overrides)`` → a resolved-able train config whose outputs go to a temporary folder."""
+
+    def _compose(overrides: list[str]):
+        return compose_train(overrides, tmp_path / "run")
+
+    return _compose
+
+
+requires_shared = pytest.mark.skipif(
+    not LIVER_SAMPLE.is_dir(), reason=f"the shared real sample is absent ({LIVER_SAMPLE})"
+)

@@ -1,0 +1,39 @@
+"""Staged training encodes every frame exactly once (the reference code encodes each 15 times)."""
+
+from __future__ import annotations
+
+import numpy as np
+from torch.nn.modules.module import register_module_forward_pre_hook
+
+from forcevision.models.base import Encoder
+from forcevision.train import prepare
+
+
+def test_staged_extraction_encodes_each_frame_once(compose):
+    cfg = compose(["experiment=rpctcn_liver", "debug=fast", "data.synthetic.n_recordings=2"])
+    calls: dict[str, int] = {}
+
+    def count(module, args):
+        if isinstance(module, Encoder):
+            calls[module.input_key] = calls.get(module.input_key, 0) + int(args[0].shape[0])
+
+    handle = register_module_forward_pre_hook(count)
+    try:
+        module, dm = prepare(cfg)
+    finally:
+        handle.remove()
+
+    needed = dm.frames_needed()
+    n_frames = sum(len(v) for v in needed.values())
+    n_windows = sum(len(i) for s in ("train", "val", "test") for _, i in dm.splits[s])
+    assert calls == {"rgb": n_frames, "points": n_frames}
+    assert n_frames < 15 * n_windows  # the per-window way would encode 15 × n_windows frames
+    for rec, frames in needed.items():  # every needed frame has features, nothing else does
+        feats = dm.features[rec]["rgb"]
+        assert np.isfinite(feats[frames]).all()
+        others = np.setdiff1d(np.arange(len(feats)), frames)
+        assert np.isnan(feats[others]).all()
+    batch = next(iter(dm.loader("train")))
+    assert batch["features"]["rgb"].shape[1:] == (15, 4096)
+    assert batch["features"]["points"].shape[1:] == (15, 512)
+    assert module.estimator.fusion.out_dim == 4608  # derived, never typed
