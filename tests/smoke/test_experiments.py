@@ -41,3 +41,15 @@ def test_default_trainer_uses_a_gpu_where_there_is_one(compose):
     cfg = compose(["experiment=rpctcn_liver"])
     assert cfg.trainer.accelerator == "auto"
     assert cfg.data.root is None  # built-in synthetic benchmark by default
+
+
+def test_end_to_end_mode_runs_windows_of_raw_frames(compose):
+    cfg = compose(["experiment=rpctcn_liver", "debug=fast", "train_mode=end_to_end", "logger=none"])
+    metrics = run(cfg)
+    assert metrics["train_mode"] == "end_to_end" and metrics["test"]["n"] > 0
+
+
+def test_unknown_train_mode_is_named(compose):
+    cfg = compose(["experiment=rpctcn_liver", "debug=fast", "train_mode=stagd"])
+    with pytest.raises(ValueError, match="train_mode: unknown mode 'stagd'"):
+        run(cfg)

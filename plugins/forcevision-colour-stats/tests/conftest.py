@@ -1,0 +1,6 @@
+"""Let the example plugin's tests run from a clone without installing it."""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
