@@ -58,7 +58,7 @@ def main() -> None:
             for start in range(0, len(frame_idx), args.batch):
                 idx = frame_idx[start : start + args.batch]
                 inputs = frame_inputs(rec, idx, ("points", "rgb"), spec)
-                for slot, enc in est.encoders.items():
+                for enc in est.encoders.values():
                     enc(torch.from_numpy(inputs[enc.input_key]))
 
     per_window = np.concatenate([np.arange(t - 7, t + 8) for t in targets])  # every frame 15×
