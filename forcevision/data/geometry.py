@@ -8,6 +8,13 @@ import numpy as np
 
 from forcevision.data.recording import Intrinsics
 
+try:  # optional cross-check backend for farthest-point sampling (pip install fpsample)
+    import fpsample as _fpsample
+except ImportError:  # pragma: no cover - depends on the environment
+    _fpsample = None
+
+SAMPLING_METHODS = ("stride", "random", "farthest")
+
 #: constant centre (mX, mY, mZ) in metres that the reference code subtracts from every cloud
 REFERENCE_CENTRE = (-0.316556731064, -0.222886944433, 0.775189828051)
 #: constant scale (metres) the reference code divides by so the cloud fits the unit sphere
@@ -77,14 +84,74 @@ def stride_indices(total: int, n: int) -> np.ndarray:
     return (np.arange(n, dtype=np.int64) * total) // n
 
 
+def farthest_indices_numpy(points: np.ndarray, n: int, start: int = 0) -> np.ndarray:
+    """Exact farthest-point sampling in numpy: n indices of points [P, 3] in pick order, first ``start``.
+
+    O(P·n) float32 work in preallocated buffers, ~60 ms for 22801 → 2048 on one CPU core.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    x, y, z = (np.ascontiguousarray(pts[:, k] - pts[:, k].mean(), dtype=np.float32) for k in range(3))
+    dist = np.full(len(pts), np.inf, dtype=np.float32)
+    tmp, sq = np.empty_like(dist), np.empty_like(dist)
+    sel = np.empty(n, dtype=np.int64)
+    j = int(start)
+    for i in range(n):
+        sel[i] = j
+        np.subtract(x, x[j], out=tmp)
+        np.multiply(tmp, tmp, out=tmp)
+        for c in (y, z):
+            np.subtract(c, c[j], out=sq)
+            np.multiply(sq, sq, out=sq)
+            tmp += sq
+        np.minimum(dist, tmp, out=dist)
+        j = int(dist.argmax())
+    return sel
+
+
+def farthest_indices(points: np.ndarray, n: int, start: int = 0, backend: str = "numpy") -> np.ndarray:
+    """Farthest-point sampling of points [P, 3]: n distinct indices (n <= P), sorted; the first pick is ``start``.
+
+    Each pick is the point farthest from all earlier picks, so the sample covers the surface evenly.
+    ``backend`` "numpy" (default, :func:`farthest_indices_numpy`) or "fpsample" (the package's exact
+    ``fps_sampling``, ~3x slower here). fpsample's faster bucket/QuickFPS variants are not used: in
+    fpsample 1.0.2 they do not start from the given ``start_idx``. Deterministic; exact ties may break
+    differently per backend.
+    """
+    pts = np.asarray(points)
+    total = len(pts)
+    if not 0 < n <= total:
+        raise ValueError(f"farthest_indices needs 0 < n <= number of points, got n={n}, points={total}")
+    if not 0 <= start < total:
+        raise ValueError(f"farthest-point start index {start} out of range for {total} points")
+    if backend == "numpy":
+        return np.sort(farthest_indices_numpy(pts, n, start))
+    if backend != "fpsample":
+        raise ValueError(f"unknown farthest-point backend {backend!r}; expected 'numpy' or 'fpsample'")
+    if _fpsample is None:
+        raise ImportError(
+            "farthest-point backend 'fpsample' needs the fpsample package (pip install fpsample)"
+        )
+    idx = _fpsample.fps_sampling(np.ascontiguousarray(pts, dtype=np.float32), n, start_idx=int(start))
+    return np.sort(np.asarray(idx, dtype=np.int64))
+
+
 def _sample_one(
-    points: np.ndarray, mask: np.ndarray, n: int, method: str, rng: np.random.Generator
+    points: np.ndarray, mask: np.ndarray, n: int, method: str, rng: np.random.Generator, start: int
 ) -> np.ndarray:
     idx = np.flatnonzero(mask)
     if len(idx) == 0:
         raise ValueError("cannot sample points: the frame has no valid point")
     if method == "stride":
         sel = idx[stride_indices(len(idx), n)]
+    elif method == "farthest":
+        if not 0 <= start < len(idx):
+            raise ValueError(
+                f"farthest-point start {start} out of range: the frame has {len(idx)} valid points"
+            )
+        if len(idx) <= n:  # fewer valid points than n: all of them, repeated as for stride
+            sel = idx[stride_indices(len(idx), n)]
+        else:
+            sel = idx[farthest_indices(points[idx], n, start)]
     else:
         sel = rng.choice(idx, size=n, replace=len(idx) < n)
         sel.sort()
@@ -97,15 +164,19 @@ def sample_points(
     method: str = "stride",
     valid_mask: np.ndarray | None = None,
     rng: np.random.Generator | int | None = None,
+    start: int = 0,
 ) -> np.ndarray:
     """Down-sample points [P, 3] or [T, P, 3] to [..., n, 3], after excluding invalid points.
 
     ``"stride"`` takes every (valid count / n)-th valid point (the reference scheme; with fewer valid
     points than n some repeat, deterministically); ``"random"`` draws n valid points with a seeded
-    generator (``rng`` a Generator or a seed; None means seed 0), without replacement where possible.
+    generator (``rng`` a Generator or a seed; None means seed 0), without replacement where possible;
+    ``"farthest"`` is farthest-point sampling over the valid points, deterministic: the first pick is the
+    ``start``-th valid point in row-major order (default 0, the first valid point). Every method returns
+    the chosen points in row-major (pixel) order.
     """
-    if method not in ("stride", "random"):
-        raise ValueError(f"unknown sampling method {method!r}; expected 'stride' or 'random'")
+    if method not in SAMPLING_METHODS:
+        raise ValueError(f"unknown sampling method {method!r}; expected one of {', '.join(SAMPLING_METHODS)}")
     pts = np.asarray(points)
     if pts.ndim not in (2, 3) or pts.shape[-1] != 3:
         raise ValueError(f"points must be [P, 3] or [T, P, 3], got shape {pts.shape}")
@@ -114,10 +185,10 @@ def sample_points(
         raise ValueError(f"valid_mask shape {mask.shape} does not match points {pts.shape[:-1]}")
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(0 if rng is None else rng)
     if pts.ndim == 2:
-        return _sample_one(pts, mask, n, method, gen)
+        return _sample_one(pts, mask, n, method, gen, start)
     if method == "stride" and mask.all():
         return pts[:, stride_indices(pts.shape[1], n)]
-    return np.stack([_sample_one(p, m, n, method, gen) for p, m in zip(pts, mask, strict=True)])
+    return np.stack([_sample_one(p, m, n, method, gen, start) for p, m in zip(pts, mask, strict=True)])
 
 
 def depth_frames_to_points(

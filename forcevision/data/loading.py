@@ -8,7 +8,7 @@ from typing import Any
 
 from forcevision.data.recording import Recording
 
-FORMATS = ("auto", "gao2018", "synthetic")
+FORMATS = ("auto", "gao2018", "store", "synthetic")
 
 
 def _is_gao2018(folder: Path) -> bool:
@@ -20,7 +20,8 @@ def _is_gao2018(folder: Path) -> bool:
 def load_recordings(data: Mapping[str, Any]) -> list[Recording]:
     """Recordings named by the ``data`` config (``root`` null → generated synthetic benchmark).
 
-    ``root`` may be one recording folder or a folder whose sub-folders are recordings.
+    ``root`` may be one recording folder or a folder whose sub-folders are recordings; ``auto`` accepts
+    stores (see forcevision.data.store, opened memory-mapped unless ``mmap: false``) and the gao2018 layout.
     """
     fmt = data.get("format", "auto")
     if fmt not in FORMATS:
@@ -35,13 +36,30 @@ def load_recordings(data: Mapping[str, Any]) -> list[Recording]:
     if not folder.is_dir():
         raise FileNotFoundError(f"data.root: '{folder}' is not a folder")
     from forcevision.data.formats.gao2018 import read_gao2018
+    from forcevision.data.store import is_store, open_store
 
-    if _is_gao2018(folder):
-        return [read_gao2018(folder)]
-    subs = sorted(p for p in folder.iterdir() if p.is_dir() and _is_gao2018(p))
-    if not subs:
+    mmap = bool(data.get("mmap", True))
+    kinds = ("store", "gao2018") if fmt == "auto" else (fmt,)
+
+    def kind_of(p: Path) -> str | None:
+        if "store" in kinds and is_store(p):
+            return "store"
+        if "gao2018" in kinds and _is_gao2018(p):
+            return "gao2018"
+        return None
+
+    def read(p: Path, kind: str) -> Recording:
+        return open_store(p, mmap=mmap) if kind == "store" else read_gao2018(p)
+
+    own = kind_of(folder)
+    if own is not None:
+        return [read(folder, own)]
+    subs = [(p, kind_of(p)) for p in sorted(folder.iterdir()) if p.is_dir() and not p.name.startswith(".")]
+    found = [(p, k) for p, k in subs if k is not None]
+    if not found:
         raise ValueError(
-            f"data.root: '{folder}' holds no recording in a known layout (format={fmt}); expected "
-            "rgbimage*/, depthimage*/ and Force_ori/ (gao2018) in it or in its sub-folders"
+            f"data.root: '{folder}' holds no recording in a known layout (format={fmt}); expected a store "
+            "(meta.json with schema_version) or rgbimage*/, depthimage*/ and Force_ori/ (gao2018) in it "
+            "or in its sub-folders"
         )
-    return [read_gao2018(p) for p in subs]
+    return [read(p, k) for p, k in found]

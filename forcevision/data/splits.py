@@ -1,8 +1,13 @@
-"""Train/val/test splits of window targets per recording: contiguous blocks with gaps, or random (paper)."""
+"""Train/val/test splits of window targets: blocks with gaps, random (paper), or held-out recordings.
+
+``by_recording`` and ``by_meta`` test on whole recordings that training never saw (another specimen,
+camera view or material), which measures generalisation rather than interpolation in time.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -10,6 +15,7 @@ from forcevision.data.recording import Recording
 from forcevision.data.windows import WindowSpec, target_indices
 
 SPLITS = ("train", "val", "test")
+METHODS = ("blocked", "random", "by_recording", "by_meta")
 BLOCKED_FRACTIONS = (0.7, 0.1, 0.2)
 RANDOM_FRACTIONS = (0.8, 0.05, 0.15)
 
@@ -99,6 +105,109 @@ def random_split(
     return out
 
 
+def _as_list(value: Any) -> list[Any]:
+    """A config value that may be one item or a list of items, as a list (None → [])."""
+    if value is None:
+        return []
+    if isinstance(value, (str, int, float)):
+        return [value]
+    return list(value)
+
+
+def _matches(value: Any, wanted: Sequence[Any]) -> bool:
+    """True if a meta value equals one of ``wanted`` (also by string form: CLI overrides give 0 or "0")."""
+    return any(value == w or str(value) == str(w) for w in wanted)
+
+
+def _held_out_by_recording(
+    recordings: list[Recording], test: Any, val: Any, leave_out: Any
+) -> tuple[list[int], list[int]]:
+    """Indices of the test and val recordings named by split.test / split.val / split.leave_out."""
+    names = [r.name for r in recordings]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"by_recording split needs unique recording names; duplicated: {dup}")
+    available = f"available recordings: {names}"
+
+    def lookup(items: list[Any], option: str) -> list[int]:
+        unknown = [x for x in items if str(x) not in names]
+        if unknown:
+            raise ValueError(f"data.split.{option}: unknown recording name(s) {unknown}; {available}")
+        return sorted({names.index(str(x)) for x in items})
+
+    if leave_out is not None:
+        if test is not None:
+            raise ValueError("data.split: give either test (recording names) or leave_out, not both")
+        if isinstance(leave_out, bool) or not isinstance(leave_out, (int, np.integer, str)):
+            raise ValueError(f"data.split.leave_out must be a recording index or name, got {leave_out!r}")
+        if isinstance(leave_out, str):
+            test_idx = lookup([leave_out], "leave_out")
+        elif not 0 <= int(leave_out) < len(recordings):
+            raise ValueError(
+                f"data.split.leave_out: index {leave_out} out of range for {len(recordings)} recordings; "
+                f"{available}"
+            )
+        else:
+            test_idx = [int(leave_out)]
+    else:
+        test_idx = lookup(_as_list(test), "test")
+        if not test_idx:
+            raise ValueError(
+                "by_recording split: test is empty because neither data.split.test nor data.split.leave_out "
+                f"names a recording; {available}"
+            )
+    val_idx = lookup(_as_list(val), "val")
+    both = sorted(set(test_idx) & set(val_idx))
+    if both:
+        raise ValueError(
+            f"by_recording split: recording(s) {[names[i] for i in both]} are in both test and val"
+        )
+    return test_idx, val_idx
+
+
+def _held_out_by_meta(
+    recordings: list[Recording], key: Any, test_values: Any, val_values: Any
+) -> tuple[list[int], list[int]]:
+    """Indices of the recordings whose meta[key] is in split.test_values / split.val_values."""
+    if not key:
+        raise ValueError(
+            "by_meta split needs data.split.key, the Recording.meta key to hold out by (e.g. view)"
+        )
+    missing = [r.name for r in recordings if key not in r.meta]
+    if missing:
+        keys = sorted(set.intersection(*(set(r.meta) for r in recordings))) if recordings else []
+        raise ValueError(
+            f"by_meta split: recording(s) {missing} have no meta key {key!r}; keys all recordings have: {keys}"
+        )
+    values = [r.meta[key] for r in recordings]
+    available = sorted({str(v) for v in values})
+
+    def lookup(items: list[Any], option: str) -> list[int]:
+        unknown = [w for w in items if not any(_matches(v, [w]) for v in values)]
+        if unknown:
+            raise ValueError(
+                f"data.split.{option}: unknown value(s) {unknown} of meta key {key!r}; available values: "
+                f"{available}"
+            )
+        return [i for i, v in enumerate(values) if items and _matches(v, items)]
+
+    tests = _as_list(test_values)
+    if not tests:
+        raise ValueError(
+            f"by_meta split: test is empty because data.split.test_values is empty; available values of "
+            f"{key!r}: {available}"
+        )
+    test_idx = lookup(tests, "test_values")
+    val_idx = lookup(_as_list(val_values), "val_values")
+    both = sorted(set(test_idx) & set(val_idx))
+    if both:
+        raise ValueError(
+            f"by_meta split: recording(s) {[recordings[i].name for i in both]} match both test_values and "
+            "val_values"
+        )
+    return test_idx, val_idx
+
+
 def split_recordings(
     recordings: list[Recording],
     spec: WindowSpec,
@@ -107,26 +216,81 @@ def split_recordings(
     fractions: Sequence[float] | None = None,
     seed: int = 0,
     gap: int | None = None,
+    *,
+    test: Any = None,
+    val: Any = None,
+    leave_out: int | str | None = None,
+    key: str | None = None,
+    test_values: Any = None,
+    val_values: Any = None,
 ) -> dict[str, list[tuple[int, np.ndarray]]]:
-    """Split each recording's window targets; returns per split a list of (recording index, targets).
+    """Split the recordings' window targets; returns per split a list of (recording index, targets).
 
-    ``method`` is "blocked" (default gap = window length - 1, so windows of different splits share no
-    frame) or "random" (seed combined with the recording index). Default fractions: blocked 0.7/0.1/0.2,
-    random 0.8/0.05/0.15.
+    ``method``:
+
+    - "blocked" (default): per recording train | gap | val | gap | test (default gap = window length - 1,
+      so windows of different splits share no frame; default fractions 0.7/0.1/0.2);
+    - "random": the paper's seeded random split per recording (seed combined with the recording index;
+      default fractions 0.8/0.05/0.15);
+    - "by_recording": whole recordings are test — ``test`` (names) or ``leave_out`` (one index or name,
+      leave-one-recording-out) — and val is ``val`` (names) if given; train is the rest;
+    - "by_meta": recordings whose ``meta[key]`` is in ``test_values`` are test, in ``val_values`` val.
+
+    For the last two, without named val recordings val is the last block of every training recording
+    (share fractions[1] / (fractions[0] + fractions[1]), after ``gap``), so early stopping never sees a
+    test recording. Unknown names or values, and a train or test set left empty, raise ValueError.
     """
-    if method not in ("blocked", "random"):
-        raise ValueError(f"unknown split method {method!r}; expected 'blocked' or 'random'")
-    out: dict[str, list[tuple[int, np.ndarray]]] = {key: [] for key in SPLITS}
-    for i, rec in enumerate(recordings):
-        targets = target_indices(len(rec), spec.lookbehind, spec.lookahead, margin)
-        if method == "blocked":
-            g = spec.length - 1 if gap is None else gap
-            parts = blocked_split(targets, fractions or BLOCKED_FRACTIONS, gap=g, name=rec.name)
+    if method not in METHODS:
+        raise ValueError(f"unknown split method {method!r}; expected one of {', '.join(METHODS)}")
+    by_recording = {"test": test, "val": val, "leave_out": leave_out}
+    by_meta = {"key": key, "test_values": test_values, "val_values": val_values}
+    for owner, options in (("by_recording", by_recording), ("by_meta", by_meta)):
+        given = [k for k, v in options.items() if v is not None]
+        if given and method != owner:
+            raise ValueError(f"data.split.{given[0]} is only used by method {owner!r}, not {method!r}")
+    g = spec.length - 1 if gap is None else gap
+    out: dict[str, list[tuple[int, np.ndarray]]] = {k: [] for k in SPLITS}
+    targets = [target_indices(len(rec), spec.lookbehind, spec.lookahead, margin) for rec in recordings]
+    if method in ("blocked", "random"):
+        for i, rec in enumerate(recordings):
+            if method == "blocked":
+                parts = blocked_split(targets[i], fractions or BLOCKED_FRACTIONS, gap=g, name=rec.name)
+            else:
+                parts = random_split(
+                    targets[i], fractions or RANDOM_FRACTIONS, seed=seed * 100003 + i, name=rec.name
+                )
+            for k in SPLITS:
+                if len(parts[k]):
+                    out[k].append((i, parts[k]))
+        return out
+
+    if method == "by_recording":
+        test_idx, val_idx = _held_out_by_recording(recordings, test, val, leave_out)
+    else:
+        test_idx, val_idx = _held_out_by_meta(recordings, key, test_values, val_values)
+    train_idx = [i for i in range(len(recordings)) if i not in test_idx and i not in val_idx]
+    if not train_idx:
+        held = {"test": [recordings[i].name for i in test_idx], "val": [recordings[i].name for i in val_idx]}
+        raise ValueError(
+            f"{method} split: train is empty because every one of the {len(recordings)} recordings is held "
+            f"out ({held})"
+        )
+    f = _check_fractions(fractions or BLOCKED_FRACTIONS)
+    for i in sorted({*train_idx, *val_idx, *test_idx}):
+        if i in test_idx or i in val_idx:
+            if len(targets[i]):
+                out["test" if i in test_idx else "val"].append((i, targets[i]))
+        elif val_idx:
+            out["train"].append((i, targets[i]))
         else:
-            parts = random_split(
-                targets, fractions or RANDOM_FRACTIONS, seed=seed * 100003 + i, name=rec.name
+            parts = blocked_split(targets[i], (f[0], f[1], 0.0), gap=g, name=recordings[i].name)
+            for k in ("train", "val"):
+                if len(parts[k]):
+                    out[k].append((i, parts[k]))
+    for k, idx in (("train", train_idx), ("test", test_idx), ("val", val_idx)):
+        if idx and not out[k]:
+            raise ValueError(
+                f"{method} split: {k} is empty because its recordings {[recordings[i].name for i in idx]} "
+                f"have no target frame (window {spec.length}, margin {margin})"
             )
-        for key in SPLITS:
-            if len(parts[key]):
-                out[key].append((i, parts[key]))
     return out

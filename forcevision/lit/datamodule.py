@@ -17,6 +17,19 @@ from forcevision.data.splits import split_recordings
 from forcevision.data.windows import WindowSpec
 
 SPLITS = ("train", "val", "test")
+#: keys of the data.split config node: four common to all methods, then the held-out-recording options
+SPLIT_KEYS = (
+    "method",
+    "fractions",
+    "seed",
+    "gap",
+    "test",
+    "val",
+    "leave_out",
+    "key",
+    "test_values",
+    "val_values",
+)
 
 
 class ForceDataModule(L.LightningDataModule):
@@ -54,20 +67,24 @@ class ForceDataModule(L.LightningDataModule):
         return self._recordings
 
     def setup(self, stage: str | None = None) -> None:
-        """Split target frames (idempotent)."""
+        """Split target frames (idempotent); every data.split key is passed on, unknown ones are errors."""
         if self.splits:
             return
         split = dict(self.cfg.get("split") or {})
-        method = split.get("method", "blocked")
-        default_fractions = (0.8, 0.05, 0.15) if method == "random" else (0.7, 0.1, 0.2)
+        unknown = sorted(set(split) - set(SPLIT_KEYS))
+        if unknown:
+            raise ValueError(f"unknown key data.split.{unknown[0]}; valid keys: {', '.join(SPLIT_KEYS)}")
+        fractions = split.get("fractions")
+        gap = split.get("gap")
         self.splits = split_recordings(
             self.recordings,
             self.spec,
-            method=method,
+            method=split.get("method") or "blocked",
             margin=int(self.cfg.get("margin", 0)),
-            fractions=tuple(split.get("fractions") or default_fractions),
-            seed=int(split.get("seed", 0)),
-            gap=split.get("gap"),
+            fractions=tuple(fractions) if fractions else None,
+            seed=int(split.get("seed") or 0),
+            gap=None if gap is None else int(gap),
+            **{k: split.get(k) for k in SPLIT_KEYS[4:]},
         )
 
     def targets(self, split: str) -> np.ndarray:

@@ -7,11 +7,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from forcevision.data import geometry
 from forcevision.data.geometry import (
     REFERENCE_CENTRE,
     REFERENCE_SCALE,
     depth_frames_to_points,
     depth_to_points,
+    farthest_indices,
+    farthest_indices_numpy,
     normalise_points,
     sample_points,
     stride_indices,
@@ -134,3 +137,78 @@ def test_reprojection_returns_pixel(
     assert p[0] * fx / p[2] + cx == pytest.approx(u, abs=1e-6)
     assert p[1] * fy / p[2] + cy == pytest.approx(v, abs=1e-6)
     assert p[2] == z
+
+
+def _min_pairwise(p: np.ndarray) -> float:
+    d = np.sqrt(((p[:, None] - p[None]) ** 2).sum(-1))
+    return float(d[~np.eye(len(p), dtype=bool)].min())
+
+
+def _covering_radius(cloud: np.ndarray, sample: np.ndarray) -> float:
+    return float(np.sqrt(((cloud[:, None] - sample[None]) ** 2).sum(-1)).min(axis=1).max())
+
+
+def test_farthest_sampling_spreads_points() -> None:
+    # a hand-made cloud: a dense cluster (most points) and a sparse ring around it
+    rng = np.random.default_rng(4)
+    cluster = rng.normal(0.0, 0.01, size=(900, 3)) + [0.0, 0.0, 1.0]
+    angle = np.linspace(0, 2 * np.pi, 100, endpoint=False)
+    ring = np.stack([0.3 * np.cos(angle), 0.3 * np.sin(angle), np.ones(100)], axis=1)
+    cloud = np.concatenate([cluster, ring])
+    far = sample_points(cloud, 64, "farthest")
+    stride = sample_points(cloud, 64, "stride")
+    assert far.shape == (64, 3) and len(np.unique(far, axis=0)) == 64
+    assert np.isin(far, cloud).all(axis=1).all()  # chosen from the cloud
+    assert _min_pairwise(far) >= _min_pairwise(stride)
+    assert _covering_radius(cloud, far) < _covering_radius(cloud, stride)
+    # deterministic, first pick = the start-th valid point
+    np.testing.assert_array_equal(far, sample_points(cloud, 64, "farthest"))
+    assert any((p == cloud[5]).all() for p in sample_points(cloud, 64, "farthest", start=5))
+
+
+def test_farthest_never_picks_invalid_points() -> None:
+    rng = np.random.default_rng(5)
+    depth = rng.uniform(0.6, 1.0, size=(2, 20, 20))
+    depth[0, :, :10] = 0.0
+    depth[1, ::2, ::2] = np.nan
+    depth[0, 0, 0] = 0.0  # the first pixel is invalid: the default start is the first *valid* point
+    pts = depth_to_points(depth, K)
+    s = sample_points(pts, 150, "farthest")
+    assert s.shape == (2, 150, 3) and np.isfinite(s).all() and (s[..., 2] > 0).all()
+    assert len(np.unique(s[0], axis=0)) == 150
+    few = depth.copy()
+    few[1, 5:] = 0.0  # fewer valid points than n: all of them are used, some repeated
+    sf = sample_points(depth_to_points(few, K), 150, "farthest")
+    n_valid = int(np.count_nonzero(np.isfinite(few[1]) & (few[1] > 0)))
+    assert len(np.unique(sf[1], axis=0)) == n_valid and (sf[1, :, 2] > 0).all()
+    with pytest.raises(ValueError, match="start 500 out of range"):
+        sample_points(pts, 10, "farthest", start=500)
+    out = depth_frames_to_points((np.nan_to_num(depth) * 1000).astype(np.uint16), 0.001, K, 64, "farthest")
+    assert out.shape == (2, 64, 3) and np.isfinite(out).all()
+
+
+def test_farthest_backends_agree() -> None:
+    cloud = np.random.default_rng(6).uniform(-1, 1, size=(500, 3))  # no ties: exact FPS is unique
+    ref = farthest_indices_numpy(cloud, 40, start=3)  # in pick order
+    assert ref[0] == 3 and len(np.unique(ref)) == 40
+    # each pick is the point farthest from those before it
+    for i in range(1, 40):
+        d = np.sqrt(((cloud[:, None] - cloud[ref[:i]][None]) ** 2).sum(-1)).min(axis=1)
+        assert d[ref[i]] == pytest.approx(d.max())
+    np.testing.assert_array_equal(farthest_indices(cloud, 40, start=3), np.sort(ref))
+    pytest.importorskip("fpsample")
+    np.testing.assert_array_equal(farthest_indices(cloud, 40, start=3, backend="fpsample"), np.sort(ref))
+
+
+def test_farthest_backend_errors(monkeypatch: pytest.MonkeyPatch) -> None:
+    cloud = np.random.default_rng(7).uniform(size=(20, 3))
+    with pytest.raises(ValueError, match="backend 'bogus'"):
+        farthest_indices(cloud, 5, backend="bogus")
+    with pytest.raises(ValueError, match="0 < n <= number of points"):
+        farthest_indices(cloud, 21)
+    monkeypatch.setattr(geometry, "_fpsample", None)
+    with pytest.raises(ImportError, match="pip install fpsample"):
+        farthest_indices(cloud, 5, backend="fpsample")
+    assert len(sample_points(cloud, 5, "farthest")) == 5  # the default backend needs no package
+    with pytest.raises(ValueError, match="expected one of stride, random, farthest"):
+        sample_points(cloud, 5, "bogus")

@@ -1,16 +1,19 @@
-"""Windows stay inside recordings; blocked splits share no frame between sets; random splits are seeded."""
+"""Windows stay inside recordings; blocked splits share no frame; random splits are seeded; held-out recordings."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.splits import blocked_split, random_split, split_recordings
 from forcevision.data.windows import WindowSpec, target_indices, window_indices
+from forcevision.lit.datamodule import ForceDataModule
+from forcevision.synth.standin import generate_standin
 
 
-def _rec(n: int, name: str = "r") -> Recording:
+def _rec(n: int, name: str = "r", **meta: object) -> Recording:
     return Recording(
         name=name,
         rgb=np.zeros((n, 2, 2, 3), np.uint8),
@@ -18,6 +21,7 @@ def _rec(n: int, name: str = "r") -> Recording:
         force=np.zeros((n, 3), np.float32),
         t=np.arange(n, dtype=np.int64),
         intrinsics=Intrinsics(1.0, 1.0, 0.0, 0.0),
+        meta=dict(meta),
     )
 
 
@@ -117,3 +121,118 @@ def test_split_recordings() -> None:
         split_recordings([_rec(20, "c")], spec, "blocked")
     with pytest.raises(ValueError, match="split method"):
         split_recordings(recs, spec, "bogus")
+
+
+def _recs4() -> list[Recording]:
+    views = [0, 1, 2, 1]
+    return [_rec(120 + 20 * i, f"r{i}", view=views[i], specimen=f"s{i % 2}") for i in range(4)]
+
+
+def _index(out: dict[str, list[tuple[int, np.ndarray]]]) -> dict[str, list[int]]:
+    return {k: [r for r, _ in v] for k, v in out.items()}
+
+
+def test_by_recording_names() -> None:
+    recs = _recs4()
+    spec = WindowSpec(14, 0)
+    out = split_recordings(recs, spec, "by_recording", margin=7, test=["r3"], val=["r1"])
+    assert _index(out) == {"train": [0, 2], "val": [1], "test": [3]}
+    for split, pairs in out.items():
+        for r, idx in pairs:
+            np.testing.assert_array_equal(idx, target_indices(len(recs[r]), 14, 0, 7), err_msg=split)
+    with pytest.raises(ValueError, match=r"data\.split\.test: unknown recording name\(s\) \['nope'\].*r0"):
+        split_recordings(recs, spec, "by_recording", test=["nope"])
+    with pytest.raises(ValueError, match="both test and val"):
+        split_recordings(recs, spec, "by_recording", test=["r1"], val=["r1"])
+    with pytest.raises(ValueError, match="only used by method 'by_recording'"):
+        split_recordings(recs, spec, "blocked", test=["r1"])
+
+
+@pytest.mark.parametrize("leave_out", [2, "r2"])
+def test_leave_one_recording_out(leave_out: int | str) -> None:
+    recs = _recs4()
+    spec = WindowSpec(14, 0)
+    out = split_recordings(recs, spec, "by_recording", margin=7, leave_out=leave_out)
+    idx = _index(out)
+    assert idx["test"] == [2]
+    assert idx["train"] == idx["val"] == [0, 1, 3]  # val is a block of each training recording
+    train = dict(out["train"])
+    for r, v in out["val"]:
+        # the last block, after a gap of one window, so train and val windows share no frame
+        assert v[-1] == target_indices(len(recs[r]), 14, 0, 7)[-1]
+        tw = set(window_indices(train[r], 14, 0).ravel().tolist())
+        assert not tw & set(window_indices(v, 14, 0).ravel().tolist())
+        assert len(v) == pytest.approx(0.125 * (len(train[r]) + len(v)), abs=1)  # 0.1 / (0.7 + 0.1)
+    with pytest.raises(ValueError, match="index 9 out of range for 4 recordings"):
+        split_recordings(recs, spec, "by_recording", leave_out=9)
+    with pytest.raises(ValueError, match="either test"):
+        split_recordings(recs, spec, "by_recording", leave_out=1, test=["r2"])
+
+
+def test_by_meta_holds_out_a_view() -> None:
+    recs = _recs4()
+    spec = WindowSpec(7, 7)
+    out = split_recordings(recs, spec, "by_meta", key="view", test_values=[1])
+    assert _index(out)["test"] == [1, 3]
+    assert _index(out)["train"] == _index(out)["val"] == [0, 2]
+    named = split_recordings(recs, spec, "by_meta", key="view", test_values=["2"], val_values=[0])
+    assert _index(named) == {"train": [1, 3], "val": [0], "test": [2]}  # "2" matches 2 (CLI overrides)
+    with pytest.raises(
+        ValueError, match=r"unknown value\(s\) \[7\] of meta key 'view'; available values: \['0', '1', '2'\]"
+    ):
+        split_recordings(recs, spec, "by_meta", key="view", test_values=[7])
+    with pytest.raises(
+        ValueError, match="no meta key 'camera'; keys all recordings have: \\['specimen', 'view'\\]"
+    ):
+        split_recordings(recs, spec, "by_meta", key="camera", test_values=[0])
+
+
+def test_held_out_empty_sets_are_errors() -> None:
+    recs = _recs4()
+    spec = WindowSpec(14, 0)
+    with pytest.raises(
+        ValueError, match=r"by_meta split: train is empty because every one of the 4 recordings"
+    ):
+        split_recordings(recs, spec, "by_meta", key="specimen", test_values="s1", val_values=["s0"])
+    with pytest.raises(ValueError, match="by_recording split: train is empty"):
+        split_recordings(recs[:1], spec, "by_recording", leave_out=0)
+    with pytest.raises(ValueError, match="by_recording split: test is empty because neither"):
+        split_recordings(recs, spec, "by_recording")
+    with pytest.raises(
+        ValueError, match="by_meta split: test is empty because data.split.test_values is empty"
+    ):
+        split_recordings(recs, spec, "by_meta", key="view", test_values=[])
+    short = [*recs[:2], _rec(10, "short", view=5)]
+    with pytest.raises(
+        ValueError, match=r"test is empty because its recordings \['short'\] have no target frame"
+    ):
+        split_recordings(short, spec, "by_recording", test=["short"])
+    # a training recording too short for its val block: the blocked error names it
+    with pytest.raises(ValueError, match="recording 'short'"):
+        split_recordings(short, spec, "by_recording", test=["r0"])
+
+
+def _dm_cfg(**split: object) -> dict:
+    return {"split": split, "margin": 7, "batch_size": 4}
+
+
+def test_datamodule_passes_split_config() -> None:
+    recs = generate_standin(n_recordings=3, frames=80, rgb_size=32, depth_size=24)
+    assert [r.meta["view"] for r in recs] == [0, 1, 2]
+    cfg = OmegaConf.create(
+        _dm_cfg(method="by_meta", fractions=None, seed=0, gap=None, key="view", test_values=[2])
+    )
+    dm = ForceDataModule(cfg, lookbehind=14, lookahead=0, keys=["rgb"], recordings=recs)
+    dm.setup()
+    assert [r for r, _ in dm.splits["test"]] == [2]
+    assert [r for r, _ in dm.splits["train"]] == [r for r, _ in dm.splits["val"]] == [0, 1]
+    loo = ForceDataModule(
+        _dm_cfg(method="by_recording", leave_out=recs[0].name), 14, 0, ["rgb"], recordings=recs
+    )
+    loo.setup()
+    assert [r for r, _ in loo.splits["test"]] == [0]
+    frames_test = loo.frames_needed(("test",))
+    assert set(frames_test) == {0} and 0 not in loo.frames_needed(("train", "val"))
+    bad = ForceDataModule(_dm_cfg(method="by_meta", test_value=[2]), 14, 0, ["rgb"], recordings=recs)
+    with pytest.raises(ValueError, match=r"unknown key data\.split\.test_value; valid keys: .*test_values"):
+        bad.setup()

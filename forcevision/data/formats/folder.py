@@ -1,0 +1,238 @@
+"""Reader for a generic layout: rgb/ and depth/ PNG folders, frames.csv, force.csv, camera.json."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from forcevision.data.recording import Intrinsics, Recording
+from forcevision.data.sync import SyncError, synchronise
+
+IMAGE_SUFFIXES = (".png",)
+STAMP_COLUMNS = ("t_ns", "stamp")
+FORCE_COLUMNS = ("fx", "fy", "fz")
+
+Progress = Callable[[int], None]
+
+
+class FolderFormatError(ValueError):
+    """A file of a folder/video recording is missing or malformed; the message names the file (and line)."""
+
+
+def read_camera(root: Path) -> tuple[Intrinsics, float]:
+    """Intrinsics and depth_scale (metres per depth unit) from ``camera.json``."""
+    path = root / "camera.json"
+    if not path.is_file():
+        raise FolderFormatError(f"missing file {path} (needs fx, fy, cx, cy, depth_scale)")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except ValueError as exc:
+        raise FolderFormatError(f"{path}: not valid JSON ({exc})") from None
+    try:
+        vals = {k: float(doc[k]) for k in ("fx", "fy", "cx", "cy", "depth_scale")}
+    except KeyError as exc:
+        raise FolderFormatError(f"{path}: missing key {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise FolderFormatError(f"{path}: non-numeric value ({exc})") from None
+    if not all(math.isfinite(v) for v in vals.values()) or vals["depth_scale"] <= 0:
+        raise FolderFormatError(f"{path}: values must be finite and depth_scale > 0, got {vals}")
+    return Intrinsics(vals["fx"], vals["fy"], vals["cx"], vals["cy"]), vals["depth_scale"]
+
+
+def image_files(folder: Path) -> list[Path]:
+    """The PNG frames of ``folder`` sorted by name."""
+    if not folder.is_dir():
+        raise FolderFormatError(f"missing folder {folder}")
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise FolderFormatError(f"no .png frames in {folder}")
+    return files
+
+
+def _csv_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    if not path.is_file():
+        raise FolderFormatError(f"missing file {path}")
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [c.strip() for c in next(reader)]
+        except StopIteration:
+            raise FolderFormatError(f"{path} is empty") from None
+        rows = [(reader.line_num, row) for row in reader if row and any(c.strip() for c in row)]
+    if not rows:
+        raise FolderFormatError(f"{path} has no data rows")
+    return header, rows
+
+
+def _stamp_col(path: Path, header: list[str]) -> int:
+    for name in STAMP_COLUMNS:
+        if name in header:
+            return header.index(name)
+    raise FolderFormatError(f"{path} has no timestamp column ({' or '.join(STAMP_COLUMNS)}); header {header}")
+
+
+def read_frame_stamps(path: Path, n_frames: int) -> tuple[np.ndarray, list[int]]:
+    """Per-frame stamps (int64 ns) from frames.csv (``frame`` = 0-based index), with their file lines."""
+    header, rows = _csv_rows(path)
+    if "frame" not in header:
+        raise FolderFormatError(f"{path} has no column 'frame'; header {header}")
+    fcol, scol = header.index("frame"), _stamp_col(path, header)
+    stamps = np.full(n_frames, -1, dtype=np.int64)
+    lines = [0] * n_frames
+    for line, row in rows:
+        try:
+            frame, stamp = int(row[fcol]), int(row[scol])
+        except (IndexError, ValueError):
+            raise FolderFormatError(f"{path}, line {line}: missing or unparsable value in {row!r}") from None
+        if not 0 <= frame < n_frames:
+            raise FolderFormatError(f"{path}, line {line}: frame {frame} out of range 0..{n_frames - 1}")
+        if lines[frame]:
+            raise FolderFormatError(
+                f"{path}, line {line}: frame {frame} already given on line {lines[frame]}"
+            )
+        stamps[frame], lines[frame] = stamp, line
+    missing = [i for i in range(n_frames) if not lines[i]]
+    if missing:
+        raise FolderFormatError(
+            f"{path} has {len(rows)} rows for {n_frames} frames; no stamp for frame(s) {missing[:10]}"
+        )
+    return stamps, lines
+
+
+def read_force_csv(path: Path) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Force stamps int64 [M], values float32 [M,3] and file lines from force.csv (t_ns,fx,fy,fz)."""
+    header, rows = _csv_rows(path)
+    scol = _stamp_col(path, header)
+    missing = [c for c in FORCE_COLUMNS if c not in header]
+    if missing:
+        raise FolderFormatError(f"{path} has no column(s) {missing}; header {header}")
+    cols = [header.index(c) for c in FORCE_COLUMNS]
+    stamps, values, lines = [], [], []
+    for line, row in rows:
+        try:
+            stamp = int(row[scol])
+            vals = [float(row[c]) for c in cols]
+        except (IndexError, ValueError):
+            raise FolderFormatError(f"{path}, line {line}: missing or unparsable value in {row!r}") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise FolderFormatError(f"{path}, line {line}: non-finite force {vals}")
+        stamps.append(stamp)
+        values.append(vals)
+        lines.append(line)
+    return np.asarray(stamps, dtype=np.int64), np.asarray(values, dtype=np.float32), lines
+
+
+def decode_png(path: Path, depth: bool) -> np.ndarray:
+    """One frame: RGB uint8 [H,W,3] or depth uint16 [h,w]; truncated/undecodable/8-bit depth raise."""
+    data = path.read_bytes()
+    if path.suffix.lower() == ".png" and b"IEND" not in data[-16:]:
+        raise FolderFormatError(f"image {path} is truncated (no PNG end chunk)")
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED if depth else cv2.IMREAD_COLOR)
+    if img is None:
+        raise FolderFormatError(f"cannot decode image {path}")
+    if depth:
+        if img.dtype == np.uint8:
+            raise FolderFormatError(
+                f"depth image {path} is 8-bit; depth must be single-channel 16-bit (units of depth_scale m)"
+            )
+        if img.dtype != np.uint16 or img.ndim != 2:
+            raise FolderFormatError(
+                f"depth image {path} must be single-channel 16-bit, got {img.dtype} with shape {img.shape}"
+            )
+        return img
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def read_images(files: list[Path], depth: bool, progress: Progress | None = None) -> np.ndarray:
+    """Decode ``files`` into one array, checking every frame has the first frame's size."""
+    out: np.ndarray | None = None
+    for i, path in enumerate(files):
+        img = decode_png(path, depth)
+        if out is None:
+            out = np.empty((len(files), *img.shape), dtype=img.dtype)
+        elif img.shape != out.shape[1:]:
+            raise FolderFormatError(
+                f"image {path} has size {img.shape}, but the first frame {files[0].name} has {out.shape[1:]}"
+            )
+        out[i] = img
+        if progress is not None:
+            progress(1)
+    assert out is not None
+    return out
+
+
+def sync_streams(
+    root: Path, n_frames: int, sync: Mapping[str, Any], on_error: str, rebias: Mapping[str, Any] | None
+):
+    """frames.csv + force.csv of ``root`` synchronised (see forcevision.data.sync)."""
+    frames_csv, force_csv = root / "frames.csv", root / "force.csv"
+    frame_t, frame_lines = read_frame_stamps(frames_csv, n_frames)
+    force_t, force, force_lines = read_force_csv(force_csv)
+    try:
+        return frame_t, synchronise(
+            frame_t,
+            force_t,
+            force,
+            method=str(sync.get("method", "nearest")),
+            tolerance_ms=float(sync.get("tolerance_ms", 10.0)),
+            on_error=on_error,
+            rebias=rebias,
+            frame_label=str(frames_csv),
+            force_label=str(force_csv),
+            frame_lines=frame_lines,
+            force_lines=force_lines,
+        )
+    except SyncError as exc:
+        raise FolderFormatError(str(exc)) from None
+
+
+def read_folder(
+    root: str | Path,
+    *,
+    sync: Mapping[str, Any] | None = None,
+    on_error: str = "raise",
+    rebias: Mapping[str, Any] | None = None,
+    name: str | None = None,
+    progress: Callable[[int], Progress] | None = None,
+) -> Recording:
+    """Read a folder recording; only frames with a force sample within tolerance are decoded and kept.
+
+    ``progress(total)`` may return a callback advanced once per decoded frame.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise FolderFormatError(f"missing folder {root}")
+    intr, depth_scale = read_camera(root)
+    rgb_files, depth_files = image_files(root / "rgb"), image_files(root / "depth")
+    if len(rgb_files) != len(depth_files):
+        raise FolderFormatError(
+            f"{root / 'rgb'} has {len(rgb_files)} frames but {root / 'depth'} has {len(depth_files)}"
+        )
+    frame_t, res = sync_streams(root, len(rgb_files), sync or {}, on_error, rebias)
+    keep = res.indices.tolist()
+    tick = progress(2 * len(keep)) if progress else None
+    rgb = read_images([rgb_files[i] for i in keep], depth=False, progress=tick)
+    depth = read_images([depth_files[i] for i in keep], depth=True, progress=tick)
+    return Recording(
+        name=name or root.name,
+        rgb=rgb,
+        depth=depth,
+        force=res.force,
+        t=frame_t[res.indices],
+        intrinsics=intr,
+        depth_scale=depth_scale,
+        force_axis=2,
+        meta={
+            "source": str(root),
+            "format": "folder",
+            "sync": res.report.to_dict(),
+            "n_frames": len(keep),
+        },
+    )

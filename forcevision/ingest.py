@@ -1,0 +1,202 @@
+"""Ingest a raw recording into the store: ``python -m forcevision.ingest format=… source=… out=…``."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from forcevision.data.recording import Recording
+from forcevision.data.store import write_store
+from forcevision.data.sync import SyncReport, apply_rebias
+
+INGEST_FORMATS = ("gao2018", "folder", "video")
+OPTIONS = ("sync", "on_error", "rebias", "name", "view", "specimen", "video", "show")
+USAGE = (
+    "usage: python -m forcevision.ingest format=gao2018|folder|video source=PATH out=PATH "
+    "[sync.method=nearest|linear] [sync.tolerance_ms=10] [on_error=raise|skip] "
+    "[rebias.rest_frames=N | rebias.value=[x,y,z]] [name=…] [view=…] [specimen=…] [video=FILE]"
+)
+
+
+@contextmanager
+def _progress(show: bool, label: str) -> Iterator[Callable[[int], Callable[[int], None]]]:
+    """A factory ``start(total) -> advance(n)`` backed by a rich progress bar (or nothing)."""
+    if not show:
+        yield lambda total: lambda n: None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        transient=False,
+    ) as bar:
+        task = bar.add_task(label, total=None)
+
+        def start(total: int) -> Callable[[int], None]:
+            bar.update(task, total=total, completed=0)
+            return lambda n: bar.advance(task, n)
+
+        yield start
+        bar.update(task, completed=bar.tasks[0].total or 0)
+
+
+def _is_inside(a: Path, b: Path) -> bool:
+    a, b = a.resolve(), b.resolve()
+    return a == b or b in a.parents
+
+
+def _read(fmt: str, source: Path, opts: Mapping[str, Any], start: Callable[[int], Callable[[int], None]]):
+    sync, on_error, rebias = (
+        dict(opts.get("sync") or {}),
+        str(opts.get("on_error", "raise")),
+        opts.get("rebias"),
+    )
+    if fmt == "gao2018":
+        from forcevision.data.formats.gao2018 import read_gao2018
+
+        rec = read_gao2018(source)
+        start(len(rec))(len(rec))
+        force, offset, how = apply_rebias(rec.force, rebias)
+        stamps = rec.t
+        report = SyncReport.by_index(len(rec), "gao2018: frame i is paired with force row i (as upstream)")
+        report.duplicates = int((np.diff(stamps) == 0).sum())
+        report.non_monotonic = int((np.diff(stamps) < 0).sum())
+        report.rebias, report.rebias_source = offset, how
+        rec.force = force
+        rec.meta["sync"] = report.to_dict()
+        if opts.get("name"):
+            rec.name = str(opts["name"])
+        return rec
+    common = {
+        "sync": sync,
+        "on_error": on_error,
+        "rebias": rebias,
+        "name": opts.get("name"),
+        "progress": start,
+    }
+    if fmt == "folder":
+        from forcevision.data.formats.folder import read_folder
+
+        return read_folder(source, **common)
+    from forcevision.data.formats.video import read_video_recording
+
+    return read_video_recording(source, video=opts.get("video"), **common)
+
+
+def summarise(rec: Recording, out: Path, seconds: float) -> dict[str, Any]:
+    """The ingest summary: frames kept/dropped and why, force range, sync error percentiles, timing."""
+    rep = rec.meta.get("sync") or {}
+    f = np.asarray(rec.force, dtype=np.float64)
+    return {
+        "out": str(out),
+        "name": rec.name,
+        "format": rec.meta.get("format"),
+        "frames_in": rep.get("frames_in", len(rec)),
+        "frames_kept": len(rec),
+        "dropped": {
+            "no_force_within_tolerance": rep.get("dropped_no_force", 0),
+            "bad_stamp": rep.get("dropped_bad_stamp", 0),
+        },
+        "duplicates": rep.get("duplicates", 0),
+        "non_monotonic": rep.get("non_monotonic", 0),
+        "force_min": [float(x) for x in f.min(axis=0)],
+        "force_max": [float(x) for x in f.max(axis=0)],
+        "sync_error_ms": {k: rep.get(f"error_ms_{k}") for k in ("p50", "p95", "max")},
+        "sync_method": rep.get("method"),
+        "rebias": rep.get("rebias"),
+        "seconds": round(seconds, 3),
+    }
+
+
+def print_summary(summary: Mapping[str, Any]) -> None:
+    """The summary as a rich table on stdout."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"ingested {summary['name']} → {summary['out']}", show_header=False)
+
+    def fmt(v: Any) -> str:
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        if isinstance(v, list):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return "—" if v is None else str(v)
+
+    table.add_row("format / sync", f"{summary['format']} / {summary['sync_method']}")
+    table.add_row("frames kept", f"{summary['frames_kept']} of {summary['frames_in']}")
+    for why, n in summary["dropped"].items():
+        table.add_row(f"dropped: {why}", str(n))
+    table.add_row("duplicate / non-monotonic stamps", f"{summary['duplicates']} / {summary['non_monotonic']}")
+    table.add_row("force min (x, y, z) N", fmt(summary["force_min"]))
+    table.add_row("force max (x, y, z) N", fmt(summary["force_max"]))
+    table.add_row("sync error p50/p95/max ms", " / ".join(fmt(v) for v in summary["sync_error_ms"].values()))
+    table.add_row("rebias offset", fmt(summary["rebias"]))
+    table.add_row("seconds", fmt(summary["seconds"]))
+    Console().print(table)
+
+
+def ingest(format: str, source: str | Path, out: str | Path, **options: Any) -> tuple[Path, dict[str, Any]]:
+    """Read ``source`` in ``format``, synchronise, write the store at ``out``; the source is never modified."""
+    if format not in INGEST_FORMATS:
+        raise ValueError(f"format: unknown ingest format '{format}'; valid: {', '.join(INGEST_FORMATS)}")
+    unknown = sorted(set(options) - set(OPTIONS))
+    if unknown:
+        raise ValueError(f"unknown ingest option(s) {', '.join(unknown)}; valid: {', '.join(OPTIONS)}")
+    source, out = Path(source).expanduser(), Path(out).expanduser()
+    if not source.exists():
+        raise FileNotFoundError(f"source: '{source}' does not exist")
+    if _is_inside(out, source) or _is_inside(source, out):
+        raise ValueError(f"out '{out}' and source '{source}' overlap; the source must stay untouched")
+    show = bool(options.get("show", True))
+    t0 = time.perf_counter()
+    with _progress(show, f"reading {format} frames") as start:
+        rec = _read(format, source, options, start)
+    for key in ("view", "specimen"):
+        if options.get(key) is not None:
+            rec.meta[key] = options[key]
+    write_store(rec, out)
+    summary = summarise(rec, out, time.perf_counter() - t0)
+    if show:
+        print_summary(summary)
+    return out, summary
+
+
+def parse_argv(argv: Sequence[str]) -> dict[str, Any]:
+    """``key=value`` / ``a.b=value`` arguments (Hydra-like) into a nested dict, values YAML-typed."""
+    from omegaconf import OmegaConf
+
+    bad = [a for a in argv if "=" not in a or a.startswith("=")]
+    if bad:
+        raise ValueError(f"arguments must be key=value, got {bad}\n{USAGE}")
+    return OmegaConf.to_container(OmegaConf.from_dotlist(list(argv)), resolve=True)  # type: ignore[return-value]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry point: parse key=value arguments and run :func:`ingest`."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0 if args else 2
+    try:
+        opts = parse_argv(args)
+        missing = [k for k in ("format", "source", "out") if k not in opts]
+        if missing:
+            raise ValueError(f"missing {', '.join(missing)}\n{USAGE}")
+        ingest(str(opts.pop("format")), str(opts.pop("source")), str(opts.pop("out")), **opts)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"ingest failed: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
