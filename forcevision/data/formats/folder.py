@@ -220,6 +220,22 @@ def read_folder(
     tick = progress(2 * len(keep)) if progress else None
     rgb = read_images([rgb_files[i] for i in keep], depth=False, progress=tick)
     depth = read_images([depth_files[i] for i in keep], depth=True, progress=tick)
+    return synced_recording(root, name, "folder", rgb, depth, frame_t, res, intr, depth_scale)
+
+
+def synced_recording(
+    root: Path,
+    name: str | None,
+    fmt: str,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    frame_t: np.ndarray,
+    res: Any,
+    intr: Intrinsics,
+    depth_scale: float,
+    **meta: Any,
+) -> Recording:
+    """The Recording of the kept frames of a synchronised source, with its provenance in meta."""
     return Recording(
         name=name or root.name,
         rgb=rgb,
@@ -229,10 +245,5 @@ def read_folder(
         intrinsics=intr,
         depth_scale=depth_scale,
         force_axis=2,
-        meta={
-            "source": str(root),
-            "format": "folder",
-            "sync": res.report.to_dict(),
-            "n_frames": len(keep),
-        },
+        meta={"source": str(root), "format": fmt, **meta, "sync": res.report.to_dict(), "n_frames": len(rgb)},
     )

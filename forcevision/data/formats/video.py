@@ -16,6 +16,7 @@ from forcevision.data.formats.folder import (
     read_camera,
     read_images,
     sync_streams,
+    synced_recording,
 )
 from forcevision.data.recording import Recording
 
@@ -117,20 +118,4 @@ def read_video_recording(
     tick = progress(2 * len(keep)) if progress else None
     rgb = read_video(path, keep, progress=tick)
     depth = read_images([depth_files[i] for i in keep], depth=True, progress=tick)
-    return Recording(
-        name=name or root.name,
-        rgb=rgb,
-        depth=depth,
-        force=res.force,
-        t=frame_t[res.indices],
-        intrinsics=intr,
-        depth_scale=depth_scale,
-        force_axis=2,
-        meta={
-            "source": str(root),
-            "format": "video",
-            "video": path.name,
-            "sync": res.report.to_dict(),
-            "n_frames": len(keep),
-        },
-    )
+    return synced_recording(root, name, "video", rgb, depth, frame_t, res, intr, depth_scale, video=path.name)
