@@ -31,6 +31,7 @@ extract:             # staged feature extraction
   precision: bf16    # 32 | bf16 (autocast; frozen features only)
   device: auto       # auto | cpu | cuda
   num_workers: 0
+  cache: true        # keep per-frame features in paths.cache_dir, keyed by encoder config + weights hash
 
 metrics:
   bin_width: 20.0    # newtons, per-bin error over |force| as the paper's Fig. 6

@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from forcevision import discovery
 from forcevision.baselines import median_predictions, nearest_frame_predictions
 from forcevision.config import to_container
-from forcevision.data.features import extract_features, feature_statistics
+from forcevision.data.features import FeatureCache, extract_features, feature_statistics
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import EVAL_SPLITS, ForceLitModule
 from forcevision.metrics import evaluate_arrays
@@ -46,6 +46,7 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
     """Build the estimator, the data module and the Lightning module (staged: fill the feature cache)."""
     if cfg.train_mode not in TRAIN_MODES:
         raise ValueError(f"train_mode: unknown mode '{cfg.train_mode}'; valid: {', '.join(TRAIN_MODES)}")
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)  # same seed → same random init → cache hits
     discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
     model_cfg = to_container(cfg.model)
     estimator = ForceEstimator(**model_cfg)
@@ -78,6 +79,7 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
             device=str(cfg.extract.device),
             precision=str(cfg.extract.precision),
             num_workers=int(cfg.extract.num_workers),
+            cache=FeatureCache(cfg.paths.cache_dir) if cfg.extract.cache else None,
         )
         for slot, (mean, std) in feature_statistics(features, dm.training_frames()).items():
             estimator.standardisers[slot].set_statistics(mean, std)
@@ -156,7 +158,6 @@ def _print_summary(metrics: dict[str, Any], paths: dict[str, Path]) -> None:
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Train, evaluate val and test with the best checkpoint, write the run outputs; return metrics."""
     started = time.perf_counter()
-    L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     out_dir = _output_dir(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     config_path = atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))

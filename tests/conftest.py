@@ -42,7 +42,12 @@ def compose(tmp_path):
     """``compose(overrides)`` → a resolved-able train config whose outputs go to a temporary folder."""
 
     def _compose(overrides: list[str]):
-        return compose_train(overrides, tmp_path / "run")
+        cache = (
+            []
+            if any(o.startswith("paths.cache_dir=") for o in overrides)
+            else [f"paths.cache_dir={tmp_path / 'cache'}"]
+        )
+        return compose_train([*overrides, *cache], tmp_path / "run")
 
     return _compose
 

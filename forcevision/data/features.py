@@ -7,7 +7,13 @@ exactly once and windows index into per-recording feature arrays.
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import json
+import os
+import tempfile
 from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -26,7 +32,135 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
+def _hash_arrays(h: hashlib._Hash, *arrays: np.ndarray) -> None:
+    for arr in arrays:
+        a = np.ascontiguousarray(arr)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(memoryview(a).cast("B"))
+
+
+def recording_fingerprint(recording: Recording) -> str:
+    """A content hash of a recording (stamps, force, a sample of frames, geometry) for cache keys."""
+    h = hashlib.blake2b(digest_size=12)
+    h.update(
+        json.dumps(
+            [
+                recording.name,
+                len(recording),
+                recording.depth_scale,
+                list(asdict(recording.intrinsics).values()),
+            ]
+        ).encode()
+    )
+    step = max(1, len(recording) // 16)
+    _hash_arrays(h, recording.t, recording.force, recording.rgb[::step], recording.depth[::step])
+    return h.hexdigest()
+
+
+def weights_fingerprint(module: torch.nn.Module) -> str:
+    """A hash of every parameter and buffer (so a change of weights never reuses stale features)."""
+    h = hashlib.blake2b(digest_size=12)
+    for name, tensor in sorted(module.state_dict().items()):
+        h.update(name.encode())
+        t = tensor.detach().cpu().contiguous()
+        h.update(str((t.dtype, tuple(t.shape))).encode())
+        if t.numel():
+            h.update(memoryview(t.view(torch.uint8).numpy()).cast("B") if t.dim() else t.numpy().tobytes())
+    return h.hexdigest()
+
+
+class FeatureCache:
+    """Per-frame features on disk: ``<root>/<encoder key>/<recording fingerprint>.npy`` ([T, D], NaN = absent).
+
+    The encoder key covers the component config, the weights, the input preparation (point-cloud
+    spec for ``points``) and the precision, so runs and sweeps that share an encoder share its
+    features, and anything that would change them gets a new key.
+    """
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        self.root = Path(root)
+
+    @staticmethod
+    def encoder_key(config: dict, encoder: torch.nn.Module, points: PointCloudSpec, precision: str) -> str:
+        """The cache key of one encoder slot."""
+        spec = {
+            "config": config,
+            "weights": weights_fingerprint(encoder),
+            "precision": "bf16" if str(precision) in {"bf16", "bf16-mixed"} else "32",
+            "points": asdict(points) if getattr(encoder, "input_key", "") == "points" else None,
+        }
+        name = str(config.get("name", "encoder"))
+        return (
+            f"{name}-{hashlib.blake2b(json.dumps(spec, sort_keys=True).encode(), digest_size=10).hexdigest()}"
+        )
+
+    def path(self, key: str, recording: Recording) -> Path:
+        """Where one recording's features for one encoder key live."""
+        return self.root / key / f"{recording_fingerprint(recording)}.npy"
+
+    def load(self, path: Path, n_frames: int, dim: int) -> np.ndarray | None:
+        """The cached array, or None when absent or of another shape (then it is recomputed)."""
+        if not path.is_file():
+            return None
+        try:
+            arr = np.load(path)
+        except (OSError, ValueError):
+            return None
+        return arr if arr.shape == (n_frames, dim) and arr.dtype == np.float32 else None
+
+    def save(self, path: Path, array: np.ndarray) -> None:
+        """Write atomically (temporary name, then rename)."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npy", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.save(fh, array)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+
 @torch.no_grad()
+def _encode(
+    encoder: torch.nn.Module,
+    recordings: Sequence[Recording],
+    frames: dict[int, np.ndarray],
+    points: PointCloudSpec,
+    into: dict[int, np.ndarray],
+    dev: torch.device,
+    batch_size: int,
+    precision: str,
+    num_workers: int,
+    label: str,
+    progress: bool,
+) -> None:
+    dataset = FrameDataset(recordings, frames, [encoder.input_key], points)
+    if len(dataset) == 0:
+        return
+    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers)
+    autocast = (
+        torch.autocast(device_type=dev.type, dtype=torch.bfloat16)
+        if str(precision) in {"bf16", "bf16-mixed"}
+        else contextlib.nullcontext()
+    )
+    iterator = loader
+    if progress:
+        from rich.progress import track
+
+        iterator = track(
+            loader, description=f"{label}: encoding {len(dataset)} frames once each", transient=True
+        )
+    for batch in iterator:
+        recs = batch["recording"].numpy()
+        fr = batch["frame"].numpy()
+        with autocast:
+            feats = encoder(batch[encoder.input_key].to(dev)).float().cpu().numpy()
+        for r in np.unique(recs):
+            sel = recs == r
+            into[int(r)][fr[sel]] = feats[sel]
+
+
 def extract_features(
     estimator: ForceEstimator,
     recordings: Sequence[Recording],
@@ -37,48 +171,56 @@ def extract_features(
     precision: str = "32",
     num_workers: int = 0,
     progress: bool = True,
+    cache: FeatureCache | None = None,
 ) -> list[dict[str, np.ndarray]]:
     """Features of the given frames for every encoder slot, as ``[T, D]`` float32 arrays per recording.
 
-    Frames not asked for stay NaN, so an indexing mistake cannot silently read another frame's
+    Each frame is encoded at most once; with a ``cache``, frames already on disk are not encoded at
+    all. Frames not asked for stay NaN, so an indexing mistake cannot silently read another frame's
     features. Encoders run in eval mode under ``torch.no_grad``; ``precision="bf16"`` uses autocast.
     """
     dev = resolve_device(device)
-    slots = estimator.encoder_slots()
-    keys = sorted({enc.input_key for enc in slots.values()})
-    out = [
-        {slot: np.full((len(r), enc.out_dim), np.nan, dtype=np.float32) for slot, enc in slots.items()}
-        for r in recordings
-    ]
-    dataset = FrameDataset(recordings, frames, keys, points)
-    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers)
-    was_training = {slot: enc.training for slot, enc in slots.items()}
-    devices = {slot: next(enc.parameters(), torch.empty(0)).device for slot, enc in slots.items()}
-    autocast = (
-        torch.autocast(device_type=dev.type, dtype=torch.bfloat16)
-        if str(precision) in {"bf16", "bf16-mixed"}
-        else contextlib.nullcontext()
-    )
-    iterator = loader
-    if progress:
-        from rich.progress import track
-
-        iterator = track(loader, description=f"encoding {len(dataset)} frames once each", transient=True)
-    try:
-        for enc in slots.values():
+    out: list[dict[str, np.ndarray]] = [{} for _ in recordings]
+    for slot, enc in estimator.encoder_slots().items():
+        dim = int(enc.out_dim)
+        full: dict[int, np.ndarray] = {}
+        paths: dict[int, Path] = {}
+        key = cache.encoder_key(estimator.encoder_configs[slot], enc, points, precision) if cache else ""
+        for rec in frames:
+            cached = None
+            if cache is not None:
+                paths[rec] = cache.path(key, recordings[rec])
+                cached = cache.load(paths[rec], len(recordings[rec]), dim)
+            full[rec] = (
+                cached if cached is not None else np.full((len(recordings[rec]), dim), np.nan, np.float32)
+            )
+        missing = {rec: idx[np.isnan(full[rec][idx, 0])] for rec, idx in frames.items()}
+        was_training, was_device = enc.training, next(enc.parameters(), torch.empty(0)).device
+        try:
             enc.to(dev).eval()
-        for batch in iterator:
-            recs = batch["recording"].numpy()
-            fr = batch["frame"].numpy()
-            with autocast:
-                for slot, enc in slots.items():
-                    feats = enc(batch[enc.input_key].to(dev)).float().cpu().numpy()
-                    for r in np.unique(recs):
-                        sel = recs == r
-                        out[r][slot][fr[sel]] = feats[sel]
-    finally:
-        for slot, enc in slots.items():
-            enc.to(devices[slot]).train(was_training[slot])
+            _encode(
+                enc,
+                recordings,
+                missing,
+                points,
+                full,
+                dev,
+                batch_size,
+                precision,
+                num_workers,
+                slot,
+                progress,
+            )
+        finally:
+            enc.to(was_device).train(was_training)
+        for rec, idx in frames.items():
+            if cache is not None and len(missing[rec]):
+                cache.save(paths[rec], full[rec])
+            arr = np.full((len(recordings[rec]), dim), np.nan, np.float32)
+            arr[idx] = full[rec][idx]
+            for r in range(len(recordings)):
+                out[r].setdefault(slot, np.full((len(recordings[r]), dim), np.nan, np.float32))
+            out[rec][slot] = arr
     return out
 
 

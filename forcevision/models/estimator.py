@@ -46,6 +46,7 @@ class ForceEstimator(nn.Module):
         super().__init__()
         if not encoders:
             raise ValueError("model.encoders: at least one encoder is needed")
+        self.encoder_configs = {slot: dict(cfg) for slot, cfg in encoders.items()}
         self.encoders = nn.ModuleDict(
             {slot: ENCODERS.build(cfg, config_key=f"model.encoders.{slot}") for slot, cfg in encoders.items()}
         )

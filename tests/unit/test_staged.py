@@ -37,3 +37,35 @@ def test_staged_extraction_encodes_each_frame_once(compose):
     assert batch["features"]["rgb"].shape[1:] == (15, 4096)
     assert batch["features"]["points"].shape[1:] == (15, 512)
     assert module.estimator.fusion.out_dim == 4608  # derived, never typed
+
+
+def _count_encoded(fn):
+    calls: dict[str, int] = {}
+
+    def count(module, args):
+        if isinstance(module, Encoder):
+            calls[module.input_key] = calls.get(module.input_key, 0) + int(args[0].shape[0])
+
+    handle = register_module_forward_pre_hook(count)
+    try:
+        result = fn()
+    finally:
+        handle.remove()
+    return calls, result
+
+
+def test_second_staged_run_with_another_head_reuses_the_cache(compose, tmp_path):
+    cache = f"paths.cache_dir={tmp_path / 'shared-cache'}"
+    first = compose(["experiment=rpctcn_liver", "debug=fast", cache])
+    calls, (_, dm1) = _count_encoded(lambda: prepare(first))
+    assert calls["rgb"] > 0 and calls["points"] > 0
+    second = compose(["experiment=rpctcn_liver", "debug=fast", "model/temporal=lstm", cache])
+    calls, (module, dm2) = _count_encoded(lambda: prepare(second))
+    assert calls == {}  # zero encoder calls: every frame came from the cache
+    for slot in ("rgb", "points"):
+        np.testing.assert_array_equal(dm1.features[0][slot], dm2.features[0][slot])
+    assert module.hparams.model["temporal"]["name"] == "lstm"
+    # another encoder config is another key: it must encode again
+    third = compose(["experiment=rpctcn_liver", "debug=fast", "model.encoders.rgb.feature=fc7", cache])
+    calls, _ = _count_encoded(lambda: prepare(third))
+    assert calls.get("rgb", 0) > 0 and "points" not in calls
