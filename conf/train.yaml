@@ -10,6 +10,7 @@ defaults:
   - callbacks: default
   - paths: default
   - hydra: default
+  - protocol: default   # protocol=paper reproduces the reference training and split
   - experiment: null
   - debug: null
 

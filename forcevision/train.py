@@ -19,7 +19,7 @@ from forcevision.baselines import median_predictions, nearest_frame_predictions
 from forcevision.config import to_container
 from forcevision.data.features import FeatureCache, extract_features, feature_statistics
 from forcevision.lit.datamodule import ForceDataModule
-from forcevision.lit.module import EVAL_SPLITS, ForceLitModule
+from forcevision.lit.module import ForceLitModule
 from forcevision.metrics import evaluate_arrays
 from forcevision.models.estimator import ForceEstimator
 from forcevision.outputs import atomic_write_text, write_metrics, write_predictions
@@ -62,6 +62,7 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
         target_mean=float(train_forces.mean()) if cfg.normalise_target else 0.0,
         target_std=float(train_forces.std()) if cfg.normalise_target else 1.0,
         max_abs_force=dm.max_abs_force,
+        train_median=float(np.median(train_forces)),
         bin_width=float(cfg.metrics.bin_width),
         points=to_container(cfg.data.points),
         plugins=discovery.loaded_plugins(),
@@ -89,7 +90,7 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
 
 def _prediction_rows(module: ForceLitModule, dm: ForceDataModule) -> list[dict[str, Any]]:
     rows = []
-    for split in EVAL_SPLITS:
+    for split in module.eval_splits:
         for chunk in module.eval_predictions.get(split, []):
             for rec, frame, t, ref, pred in zip(
                 chunk["recording"].tolist(),
@@ -112,17 +113,54 @@ def _prediction_rows(module: ForceLitModule, dm: ForceDataModule) -> list[dict[s
     return rows
 
 
-def baselines(dm: ForceDataModule, bin_width: float) -> dict[str, dict[str, Any]]:
-    """The vision-free baselines on the val and test splits, scored like the model."""
+def baselines(
+    dm: ForceDataModule, bin_width: float, train_median: float | None = None
+) -> dict[str, dict[str, Any]]:
+    """The vision-free baselines on the evaluated splits, scored like the model.
+
+    Without training frames in ``dm`` (evaluation from a checkpoint), ``median`` uses the training
+    median stored in the checkpoint and ``nearest_frame`` is not defined.
+    """
     train_forces = dm.targets("train")
-    out: dict[str, dict[str, Any]] = {"median": {}, "nearest_frame": {}}
-    for split in EVAL_SPLITS:
+    has_train = len(train_forces) > 0
+    out: dict[str, dict[str, Any]] = {"median": {}, "nearest_frame": {}} if has_train else {"median": {}}
+    if not has_train and train_median is None:
+        return {}
+    for split in dm.eval_splits:
         ref = dm.targets(split)
-        med = median_predictions(train_forces, len(ref))
-        near = nearest_frame_predictions(dm.recordings, dm.splits["train"], dm.splits[split], float(med[0]))
+        med = (
+            median_predictions(train_forces, len(ref))
+            if has_train
+            else np.full(len(ref), train_median, np.float32)
+        )
         out["median"][split] = evaluate_arrays(ref, med, dm.max_abs_force, bin_width)
-        out["nearest_frame"][split] = evaluate_arrays(ref, near, dm.max_abs_force, bin_width)
+        if has_train:
+            near = nearest_frame_predictions(
+                dm.recordings, dm.splits["train"], dm.splits[split], float(med[0])
+            )
+            out["nearest_frame"][split] = evaluate_arrays(ref, near, dm.max_abs_force, bin_width)
     return out
+
+
+def evaluate(trainer: L.Trainer, module: ForceLitModule, dm: ForceDataModule) -> tuple[dict, list[dict]]:
+    """Score the module on the data module's evaluation splits; per-split metrics and prediction rows."""
+    module.eval_splits = dm.eval_splits
+    trainer.test(module, dataloaders=dm.test_dataloader(), verbose=False)
+    return dict(module.eval_results), _prediction_rows(module, dm)
+
+
+def write_outputs(
+    out_dir: Path, metrics: dict[str, Any], rows: list[dict[str, Any]], **extra: Path
+) -> dict[str, Path]:
+    """Write metrics.json and predictions.csv (atomically), print the summary and where things are."""
+    paths = {
+        **({"config": out_dir / "config.yaml"} if (out_dir / "config.yaml").exists() else {}),
+        "metrics": write_metrics(out_dir / "metrics.json", metrics),
+        "predictions": write_predictions(out_dir / "predictions.csv", rows),
+        **extra,
+    }
+    _print_summary(metrics, paths)
+    return paths
 
 
 def _print_summary(metrics: dict[str, Any], paths: dict[str, Path]) -> None:
@@ -138,7 +176,7 @@ def _print_summary(metrics: dict[str, Any], paths: dict[str, Path]) -> None:
 
     rows = [("model", metrics)] + [(f"baseline: {k}", v) for k, v in metrics["baselines"].items()]
     for label, block in rows:
-        for split in EVAL_SPLITS:
+        for split in ("val", "test", "all"):
             if split in block:
                 m = block[split]
                 table.add_row(
@@ -160,7 +198,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     started = time.perf_counter()
     out_dir = _output_dir(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
-    config_path = atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     module, dm = prepare(cfg)
 
     from hydra.utils import instantiate
@@ -175,9 +213,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     if best:
         state = torch.load(best, map_location=module.device, weights_only=False)["state_dict"]
         module.load_state_dict(state)
-    trainer.test(module, dataloaders=dm.test_dataloader(), verbose=False)
+    results, rows = evaluate(trainer, module, dm)
 
-    metrics: dict[str, Any] = dict(module.eval_results)
+    metrics: dict[str, Any] = dict(results)
     metrics["baselines"] = baselines(dm, float(cfg.metrics.bin_width))
     metrics["pretrained"] = dict(module.hparams.pretrained)
     metrics["max_abs_force"] = dm.max_abs_force
@@ -187,14 +225,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     }
     metrics["train_mode"] = str(cfg.train_mode)
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
-    paths = {
-        "config": config_path,
-        "metrics": write_metrics(out_dir / "metrics.json", metrics),
-        "predictions": write_predictions(out_dir / "predictions.csv", _prediction_rows(module, dm)),
-    }
-    if best:
-        paths["checkpoint"] = Path(best)
-    _print_summary(metrics, paths)
+    write_outputs(out_dir, metrics, rows, **({"checkpoint": Path(best)} if best else {}))
     return metrics
 
 

@@ -15,8 +15,8 @@ LIVER_SAMPLE = SHARED / "data" / "gao2018-liver-1-1"
 os.environ.setdefault("FORCEVISION_OFFLINE", "1")
 
 
-def compose_train(overrides: list[str], output_dir: Path):
-    """Compose conf/train.yaml like the CLI does, with the run dir set to ``output_dir``."""
+def compose_train(overrides: list[str], output_dir: Path, config_name: str = "train"):
+    """Compose ``conf/<config_name>.yaml`` like the CLI does, with the run dir set to ``output_dir``."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
     from hydra.core.hydra_config import HydraConfig
@@ -28,7 +28,7 @@ def compose_train(overrides: list[str], output_dir: Path):
     register_component_configs()
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=overrides, return_hydra_config=True)
+        cfg = compose(config_name=config_name, overrides=overrides, return_hydra_config=True)
     with open_dict(cfg):
         cfg.hydra.runtime.output_dir = str(output_dir)
         cfg.hydra.runtime.cwd = str(REPO)

@@ -14,7 +14,7 @@ from forcevision.data.frames import PointCloudSpec, needed_frames
 from forcevision.data.loading import load_recordings
 from forcevision.data.recording import Recording
 from forcevision.data.splits import split_recordings
-from forcevision.data.windows import WindowSpec
+from forcevision.data.windows import WindowSpec, target_indices
 
 SPLITS = ("train", "val", "test")
 #: keys of the data.split config node: four common to all methods, then the held-out-recording options
@@ -69,6 +69,14 @@ class ForceDataModule(L.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         """Split target frames (idempotent); every data.split key is passed on, unknown ones are errors."""
         if self.splits:
+            return
+        if self.cfg.get("split") == "all":  # evaluation of every window of the given recordings
+            margin = int(self.cfg.get("margin", 0))
+            every = [
+                (i, target_indices(len(r), self.spec.lookbehind, self.spec.lookahead, margin))
+                for i, r in enumerate(self.recordings)
+            ]
+            self.splits = {"train": [], "val": [], "test": [], "all": every}
             return
         split = dict(self.cfg.get("split") or {})
         unknown = sorted(set(split) - set(SPLIT_KEYS))
@@ -144,5 +152,11 @@ class ForceDataModule(L.LightningDataModule):
     def val_dataloader(self) -> DataLoader:
         return self.loader("val")
 
+    @property
+    def eval_splits(self) -> tuple[str, ...]:
+        """The splits evaluated after training (or by forcevision.eval): val and test, or all."""
+        self.setup()
+        return ("all",) if "all" in self.splits else ("val", "test")
+
     def test_dataloader(self) -> list[DataLoader]:
-        return [self.loader("val"), self.loader("test")]
+        return [self.loader(split) for split in self.eval_splits]

@@ -31,6 +31,7 @@ class ForceLitModule(L.LightningModule):
         target_mean: float = 0.0,
         target_std: float = 1.0,
         max_abs_force: float = 1.0,
+        train_median: float | None = None,
         bin_width: float = 20.0,
         points: Mapping[str, Any] | None = None,
         plugins: Mapping[str, str] | None = None,
@@ -47,9 +48,9 @@ class ForceLitModule(L.LightningModule):
         self.register_buffer("target_std", torch.tensor(max(float(target_std), 1e-6)))
         self.train_metrics = ForceMetrics(max_abs_force=max_abs_force, bin_width=bin_width)
         self.val_metrics = ForceMetrics(max_abs_force=max_abs_force, bin_width=bin_width)
-        self.eval_metrics = nn.ModuleDict(
-            {s: ForceMetrics(max_abs_force=max_abs_force, bin_width=bin_width) for s in EVAL_SPLITS}
-        )
+        self.eval_splits: tuple[str, ...] = EVAL_SPLITS
+        self.eval_metrics = nn.ModuleDict()
+        self.max_abs_force = float(max_abs_force)
         self.eval_results: dict[str, dict[str, Any]] = {}
         self.eval_predictions: dict[str, list[dict[str, Tensor]]] = {}
 
@@ -85,13 +86,19 @@ class ForceLitModule(L.LightningModule):
         self.val_metrics.reset()
 
     def on_test_epoch_start(self) -> None:
-        self.eval_predictions = {s: [] for s in EVAL_SPLITS}
-        for metric in self.eval_metrics.values():
-            metric.reset()
+        self.eval_predictions = {s: [] for s in self.eval_splits}
+        self.eval_metrics = nn.ModuleDict(
+            {
+                s: ForceMetrics(max_abs_force=self.max_abs_force, bin_width=self.hparams.bin_width).to(
+                    self.device
+                )
+                for s in self.eval_splits
+            }
+        )
 
     def test_step(self, batch: Mapping[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
-        """Dataloader 0 is the val split, 1 the test split."""
-        split = EVAL_SPLITS[dataloader_idx]
+        """Dataloader i evaluates ``eval_splits[i]`` (val and test after training)."""
+        split = self.eval_splits[dataloader_idx]
         pred = self(batch)
         self.eval_metrics[split].update(pred, batch["force"].float())
         self.eval_predictions[split].append(

@@ -1,0 +1,19 @@
+# Evaluate a checkpoint on any data: python -m forcevision.eval ckpt_path=<file> data=<name> data.root=<dir>
+# data.split=all evaluates every window of the given recordings (else the data config's val and test).
+defaults:
+  - _self_
+  - data: synthetic_liver
+  - paths: default
+  - hydra: default
+
+task_name: eval
+ckpt_path: ???
+accelerator: auto
+extract:
+  batch_size: 8
+  precision: "32"
+  device: auto
+  num_workers: 0
+  cache: false
+metrics:
+  bin_width: null    # null → the checkpoint's

@@ -1,0 +1,80 @@
+"""Evaluation from a checkpoint alone: same numbers as the training run, and data.split=all."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from tests.conftest import compose_train
+
+TRAIN = [
+    "experiment=pc_tcn_liver",
+    "debug=fast",
+    "trainer.fast_dev_run=false",
+    "trainer.max_epochs=2",
+    "extract.precision=32",
+    "logger=none",
+]
+
+
+def test_eval_from_checkpoint_reproduces_test_metrics_and_evaluates_all(tmp_path):
+    from forcevision import eval as fv_eval
+    from forcevision.train import run
+
+    cache = f"paths.cache_dir={tmp_path / 'cache'}"
+    trained = run(compose_train([*TRAIN, cache], tmp_path / "train"))
+    ckpt = tmp_path / "train" / "checkpoints" / "best.ckpt"
+    assert ckpt.is_file()
+
+    same = fv_eval.run(
+        compose_train(
+            [
+                f"ckpt_path={ckpt}",
+                "data.synthetic.n_recordings=1",
+                "data.synthetic.frames=64",
+                "++data.synthetic.rgb_size=64",
+                "++data.synthetic.depth_size=48",
+                cache,
+            ],
+            tmp_path / "eval_same",
+            config_name="eval",
+        )
+    )
+    assert same["test"]["mae"] == pytest.approx(trained["test"]["mae"], rel=1e-4)
+    assert same["test"]["n"] == trained["test"]["n"]
+    assert same["baselines"]["median"]["test"]["mae"] == pytest.approx(
+        trained["baselines"]["median"]["test"]["mae"]
+    )
+
+    every = fv_eval.run(
+        compose_train(
+            [
+                f"ckpt_path={ckpt}",
+                "data.split=all",
+                "data.synthetic.seed=5",
+                "data.synthetic.frames=64",
+                "data.synthetic.n_recordings=2",
+                "++data.synthetic.rgb_size=64",
+                "++data.synthetic.depth_size=48",
+                cache,
+            ],
+            tmp_path / "eval_all",
+            config_name="eval",
+        )
+    )
+    assert set(every) >= {"all", "baselines", "pretrained", "checkpoint"} and "test" not in every
+    assert every["all"]["n"] == 2 * (64 - 14)  # every window with the 7-frame margin at both ends
+    with open(tmp_path / "eval_all" / "predictions.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == every["all"]["n"] and {r["split"] for r in rows} == {"all"}
+    assert json.loads((tmp_path / "eval_all" / "metrics.json").read_text())["all"]["n"] == every["all"]["n"]
+
+
+def test_eval_names_a_missing_checkpoint(tmp_path):
+    from forcevision import eval as fv_eval
+
+    cfg = compose_train([f"ckpt_path={tmp_path / 'nope.ckpt'}"], tmp_path / "e", config_name="eval")
+    with pytest.raises(FileNotFoundError, match="ckpt_path: .*nope.ckpt' is not a file"):
+        fv_eval.run(cfg)
