@@ -9,6 +9,7 @@ import lightning as L
 import numpy as np
 from torch.utils.data import DataLoader
 
+from forcevision.data.clips import ClipDataset, collate_clips
 from forcevision.data.datasets import WindowDataset
 from forcevision.data.frames import PointCloudSpec, needed_frames
 from forcevision.data.loading import load_recordings
@@ -46,6 +47,7 @@ class ForceDataModule(L.LightningDataModule):
         lookahead: int,
         keys: Sequence[str],
         recordings: Sequence[Recording] | None = None,
+        clip_centres: int | None = None,
     ) -> None:
         super().__init__()
         self.cfg = dict(data)
@@ -57,6 +59,7 @@ class ForceDataModule(L.LightningDataModule):
         self._recordings = list(recordings) if recordings is not None else None
         self.splits: dict[str, list[tuple[int, np.ndarray]]] = {}
         self.features: list[dict[str, np.ndarray]] | None = None
+        self.clip_centres = clip_centres  # end-to-end: clips with this many centres instead of windows
 
     # -- set-up -------------------------------------------------------------------------------
     @property
@@ -121,9 +124,19 @@ class ForceDataModule(L.LightningDataModule):
         self.features = features
 
     # -- loaders ------------------------------------------------------------------------------
-    def dataset(self, split: str) -> WindowDataset:
-        """Windows of one split."""
+    def dataset(self, split: str) -> WindowDataset | ClipDataset:
+        """Windows of one split (of cached features or raw frames), or clips in end-to-end mode."""
         self.setup()
+        if self.features is None and self.clip_centres:
+            return ClipDataset(
+                self.recordings,
+                self.splits[split],
+                self.spec.lookbehind,
+                self.spec.lookahead,
+                self.clip_centres,
+                keys=self.keys,
+                points=self.points,
+            )
         return WindowDataset(
             self.recordings,
             self.splits[split],
@@ -137,13 +150,16 @@ class ForceDataModule(L.LightningDataModule):
     def loader(self, split: str, shuffle: bool = False) -> DataLoader:
         """A DataLoader over one split."""
         workers = 0 if self.features is not None else self.num_workers
+        dataset = self.dataset(split)
+        clips = isinstance(dataset, ClipDataset)
         return DataLoader(
-            self.dataset(split),
-            batch_size=self.batch_size,
+            dataset,
+            batch_size=max(1, self.batch_size // (self.clip_centres or 1)) if clips else self.batch_size,
             shuffle=shuffle,
             num_workers=workers,
             persistent_workers=workers > 0,
             drop_last=False,
+            collate_fn=collate_clips if clips else None,
         )
 
     def train_dataloader(self) -> DataLoader:

@@ -55,20 +55,36 @@ class ForceLitModule(L.LightningModule):
         self.eval_predictions: dict[str, list[dict[str, Tensor]]] = {}
 
     # -- inference ----------------------------------------------------------------------------
-    def forward(self, batch: Mapping[str, Any]) -> Tensor:
-        """Force in newtons for each window in the batch."""
-        return self.estimator(batch) * self.target_std + self.target_mean
+    def _normalised(self, batch: Mapping[str, Any]) -> tuple[Tensor, dict[str, Tensor]]:
+        """Normalised predictions and their provenance, flat over windows (or over a clip's centres)."""
+        if "valid" in batch:  # end-to-end clips: every real centre of every clip
+            valid = batch["valid"]
+            pred = self.estimator.forward_clip(batch)[valid]
+            info = {
+                "force": batch["force"][valid],
+                "frame": batch["frame"][valid],
+                "t": batch["t"][valid],
+                "recording": batch["recording"][:, None].expand_as(valid)[valid],
+            }
+            return pred, info
+        return self.estimator(batch), {
+            k: batch[k] for k in ("force", "frame", "t", "recording") if k in batch
+        }
 
-    def _normalised_loss(self, batch: Mapping[str, Any]) -> tuple[Tensor, Tensor]:
-        pred_n = self.estimator(batch)
-        target_n = (batch["force"].float() - self.target_mean) / self.target_std
+    def forward(self, batch: Mapping[str, Any]) -> Tensor:
+        """Force in newtons for each window in the batch (for each real centre of clip batches)."""
+        return self._normalised(batch)[0] * self.target_std + self.target_mean
+
+    def _normalised_loss(self, batch: Mapping[str, Any]) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
+        pred_n, info = self._normalised(batch)
+        target_n = (info["force"].float() - self.target_mean) / self.target_std
         loss = self.loss_fn(pred_n, target_n) + 1e-3 * self.estimator.extra_loss()
-        return loss, pred_n * self.target_std + self.target_mean
+        return loss, pred_n * self.target_std + self.target_mean, info
 
     # -- loops --------------------------------------------------------------------------------
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
-        loss, pred = self._normalised_loss(batch)
-        self.train_metrics.update(pred.detach(), batch["force"].float())
+        loss, pred, info = self._normalised_loss(batch)
+        self.train_metrics.update(pred.detach(), info["force"].float())
         self.log("train/loss", loss, prog_bar=True, batch_size=len(pred), on_step=False, on_epoch=True)
         return loss
 
@@ -77,8 +93,8 @@ class ForceLitModule(L.LightningModule):
         self.train_metrics.reset()
 
     def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
-        loss, pred = self._normalised_loss(batch)
-        self.val_metrics.update(pred, batch["force"].float())
+        loss, pred, info = self._normalised_loss(batch)
+        self.val_metrics.update(pred, info["force"].float())
         self.log("val/loss", loss, batch_size=len(pred), on_step=False, on_epoch=True)
 
     def on_validation_epoch_end(self) -> None:
@@ -99,14 +115,15 @@ class ForceLitModule(L.LightningModule):
     def test_step(self, batch: Mapping[str, Any], batch_idx: int, dataloader_idx: int = 0) -> None:
         """Dataloader i evaluates ``eval_splits[i]`` (val and test after training)."""
         split = self.eval_splits[dataloader_idx]
-        pred = self(batch)
-        self.eval_metrics[split].update(pred, batch["force"].float())
+        pred_n, info = self._normalised(batch)
+        pred = pred_n * self.target_std + self.target_mean
+        self.eval_metrics[split].update(pred, info["force"].float())
         self.eval_predictions[split].append(
             {
-                "recording": batch["recording"].detach().cpu(),
-                "frame": batch["frame"].detach().cpu(),
-                "t": batch["t"].detach().cpu(),
-                "reference": batch["force"].detach().float().cpu(),
+                "recording": info["recording"].detach().cpu(),
+                "frame": info["frame"].detach().cpu(),
+                "t": info["t"].detach().cpu(),
+                "reference": info["force"].detach().float().cpu(),
                 "prediction": pred.detach().float().cpu(),
             }
         )

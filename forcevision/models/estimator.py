@@ -107,6 +107,24 @@ class ForceEstimator(nn.Module):
         normed = {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
         return self.temporal(self.fusion(normed))
 
+    def forward_clip(self, batch: Mapping[str, Tensor]) -> Tensor:
+        """Clips of raw frames ``[B, L, ...]`` → force of every centre ``[B, L − receptive_field + 1]``.
+
+        Each frame is encoded once; the head's ``forward_clip`` (or, for heads without one, the head on
+        every window of the clip) predicts all centres.
+        """
+        features = self.encode(batch)
+        fused = self.fusion(
+            {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
+        )
+        clip = getattr(self.temporal, "forward_clip", None)
+        if callable(clip):
+            return clip(fused)
+        b, length, d = fused.shape
+        w = int(self.temporal.receptive_field)
+        windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2).reshape(-1, w, d)
+        return self.temporal(windows).reshape(b, length - w + 1)
+
     def forward(self, batch: Mapping[str, Tensor]) -> Tensor:
         """Raw frames (or cached ``features``) → normalised force per window."""
         if "features" in batch:
