@@ -49,7 +49,7 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)  # same seed → same random init → cache hits
     discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
     model_cfg = to_container(cfg.model)
-    estimator = ForceEstimator(**model_cfg)
+    estimator = ForceEstimator(**model_cfg, seed=int(cfg.seed))
     dm = ForceDataModule(
         to_container(cfg.data), estimator.lookbehind, estimator.lookahead, estimator.input_keys
     )

@@ -1,11 +1,17 @@
-# Built-in synthetic benchmark (procedural stand-in), phantom preset. Give data.root= for a real recording.
+# Built-in synthetic benchmark (forcevision.synth, see docs/synthetic.md), phantom preset. Give data.root= for a real recording.
 root: null           # a recording folder (or a folder of recordings); null → generate the synthetic one
 format: auto         # auto | store | gao2018 | synthetic
-synthetic:
-  preset: phantom
-  n_recordings: 3
-  frames: 300
-  seed: 0
+synthetic:            # forcevision.synth.generate_recordings arguments
+  preset: phantom      # liver (soft, viscoelastic, wet) | phantom (stiffer, nearly elastic, matte)
+  n_recordings: 4      # recording i: viewpoint views[i % len(views)], instruments alternate
+  frames: 300          # per recording, 30 fps (the first 27% at rest); 4 x 300 keeps `make run` short
+  seed: 0              # fixes everything: the same seed gives byte-identical data
+  rgb_size: 224        # RGB frames are rgb_size x rgb_size
+  depth_size: 151      # depth maps are depth_size x depth_size (uint16 mm, 0 = invalid)
+  views: null          # viewpoints to cycle (subset of [0, 1, 2, 3]); null → all four
+  n_tools: 1           # instruments pressing at once: 1 or 2
+  force_scale: 1.0     # multiplies the force range (the tissue modulus)
+  noise: true          # false → ideal sensors: no force/depth noise, no depth holes
 split:
   method: blocked    # blocked (contiguous train | gap | val | gap | test) | random (the paper's protocol)
                      # | by_recording (hold out named recordings) | by_meta (hold out by a Recording.meta value)
@@ -14,9 +20,9 @@ split:
   gap: null          # targets dropped between blocks; null → one window
   # by_recording: test = these recording names, or leave_out = one index or name (leave-one-recording-out);
   # val = these names, else the last block of every training recording (after a gap), never test data
-  test: null         # e.g. [standin-<preset>-0-2]
-  val: null          # e.g. [standin-<preset>-0-1]; null → last block of each training recording
-  leave_out: null    # e.g. 2 or standin-<preset>-0-2
+  test: null         # e.g. [synth-<preset>-0-2]
+  val: null          # e.g. [synth-<preset>-0-1]; null → last block of each training recording
+  leave_out: null    # e.g. 2 or synth-<preset>-0-2
   # by_meta: hold out every recording whose meta[key] is in test_values (and val_values → val)
   key: null          # e.g. view, specimen, preset
   test_values: null  # e.g. [2]

@@ -28,10 +28,12 @@ def load_recordings(data: Mapping[str, Any]) -> list[Recording]:
         raise ValueError(f"data.format: unknown format '{fmt}'; valid: {', '.join(FORMATS)}")
     root = data.get("root")
     if root is None or fmt == "synthetic":
-        from forcevision.synth.standin import generate_standin
+        from forcevision.synth.generate import generate_recordings
 
         syn = dict(data.get("synthetic") or {})
-        return generate_standin(**syn)
+        if syn.get("views") is not None:
+            syn["views"] = list(syn["views"])
+        return generate_recordings(**syn)
     folder = Path(str(root)).expanduser()
     if not folder.is_dir():
         raise FileNotFoundError(f"data.root: '{folder}' is not a folder")

@@ -7,6 +7,7 @@ declares its own, the head receives that.
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Mapping
 from typing import Any
 
@@ -34,6 +35,19 @@ class FeatureStandardiser(nn.Module):
         return (x - self.mean) / self.std
 
 
+def _seeded(seed: int | None, slot: str, build: Any) -> Any:
+    """Build a component from its own RNG stream derived from (seed, slot), leaving the global RNG as it was.
+
+    So an encoder gets the same initial weights in every composition that uses it (a fair ablation,
+    and shared feature caches), whatever else is built before it.
+    """
+    if seed is None:
+        return build()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(zlib.crc32(f"{seed}:{slot}".encode()))
+        return build()
+
+
 class ForceEstimator(nn.Module):
     """encoders → fusion → temporal head; predicts the (normalised) force of each window's target."""
 
@@ -42,13 +56,17 @@ class ForceEstimator(nn.Module):
         encoders: Mapping[str, Mapping[str, Any]],
         fusion: Mapping[str, Any],
         temporal: Mapping[str, Any],
+        seed: int | None = None,
     ) -> None:
         super().__init__()
         if not encoders:
             raise ValueError("model.encoders: at least one encoder is needed")
         self.encoder_configs = {slot: dict(cfg) for slot, cfg in encoders.items()}
         self.encoders = nn.ModuleDict(
-            {slot: ENCODERS.build(cfg, config_key=f"model.encoders.{slot}") for slot, cfg in encoders.items()}
+            {
+                slot: _seeded(seed, slot, lambda c=cfg, s=slot: ENCODERS.build(c, config_key=f"model.encoders.{s}"))
+                for slot, cfg in encoders.items()
+            }
         )
         for slot, enc in self.encoders.items():
             if getattr(enc, "input_key", None) not in MODALITIES:

@@ -69,3 +69,22 @@ def test_second_staged_run_with_another_head_reuses_the_cache(compose, tmp_path)
     third = compose(["experiment=rpctcn_liver", "debug=fast", "model.encoders.rgb.feature=fc7", cache])
     calls, _ = _count_encoded(lambda: prepare(third))
     assert calls.get("rgb", 0) > 0 and "points" not in calls
+
+
+def test_an_encoder_starts_from_the_same_weights_in_every_composition():
+    from forcevision.models.estimator import ForceEstimator
+
+    pc = ForceEstimator({"points": {"name": "pointnet"}}, {"name": "concat"}, {"name": "tcn"}, seed=3)
+    both = ForceEstimator(
+        {"depth": {"name": "depth_cnn"}, "points": {"name": "pointnet"}},
+        {"name": "concat"},
+        {"name": "tcn"},
+        seed=3,
+    )
+    for (k, a), (_, b) in zip(
+        pc.encoders["points"].state_dict().items(), both.encoders["points"].state_dict().items(), strict=True
+    ):
+        assert a.equal(b), k
+    other = ForceEstimator({"points": {"name": "pointnet"}}, {"name": "concat"}, {"name": "tcn"}, seed=4)
+    first = next(iter(pc.encoders["points"].state_dict()))
+    assert not other.encoders["points"].state_dict()[first].equal(pc.encoders["points"].state_dict()[first])

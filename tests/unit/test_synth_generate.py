@@ -1,0 +1,96 @@
+"""The synthetic benchmark generator: shapes, metadata, determinism of the store, speed, CLI, loader."""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from forcevision.data.loading import load_recordings
+from forcevision.data.store import write_store
+from forcevision.synth.__main__ import main
+from forcevision.synth.generate import generate_recordings, recording_plan
+
+
+def _hashes(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_same_seed_byte_identical_store_other_seed_differs(tmp_path: Path) -> None:
+    kw = dict(preset="liver", n_recordings=1, frames=40, rgb_size=64, depth_size=48, n_tools=2)
+    a = write_store(generate_recordings(seed=7, **kw)[0], tmp_path / "a")
+    b = write_store(generate_recordings(seed=7, **kw)[0], tmp_path / "b")
+    c = write_store(generate_recordings(seed=8, **kw)[0], tmp_path / "c")
+    ha, hb, hc = _hashes(a), _hashes(b), _hashes(c)
+    assert ha == hb and set(ha) >= {"rgb.npy", "depth.npy", "force.npy", "t.npy", "state.npy", "meta.json"}
+    for key in ("rgb.npy", "depth.npy", "force.npy", "state.npy"):
+        assert ha[key] != hc[key]
+
+
+def test_shapes_meta_and_force_convention() -> None:
+    recs = generate_recordings("phantom", n_recordings=4, frames=120, seed=1, rgb_size=224, depth_size=151)
+    assert [r.meta["view"] for r in recs] == [0, 1, 2, 3]
+    assert {r.meta["tool"] for r in recs} == {"probe", "grasper"}
+    for r in recs:
+        assert r.rgb.shape == (120, 224, 224, 3) and r.rgb.dtype == np.uint8
+        assert r.depth.shape == (120, 151, 151) and r.depth.dtype == np.uint16
+        assert r.state.shape == (120, 6) and r.force.dtype == np.float32
+        assert {"view", "stiffness", "tool", "preset", "rgb_intrinsics"} <= set(r.meta)
+        valid = r.depth[r.depth > 0]
+        assert 0.0 < np.mean(r.depth == 0) < 0.25 and 550 < np.median(valid) < 900
+        z, bias, n_rest = r.target, r.meta["rest_bias"][2], r.meta["rest_frames"]
+        assert abs(z[:n_rest].mean() - bias) < 0.01 and z[:n_rest].std() < 0.03  # rest: the bias
+        assert z.max() < bias + 0.1  # pressing is negative
+        steps = (z.astype(np.float64) - z[0]) / 0.0125
+        assert np.abs(steps - np.round(steps)).max() < 0.02  # 12.5 mN resolution (float32 storage)
+    assert min(r.target.min() - r.meta["rest_bias"][2] for r in recs) < -20
+
+
+def test_views_tools_and_scale() -> None:
+    assert [v for _, v, _ in recording_plan(3, views=[2])] == [2, 2, 2]
+    with pytest.raises(ValueError, match="views"):
+        recording_plan(1, views=[7])
+    with pytest.raises(ValueError, match="preset"):
+        generate_recordings("kidney")
+    kw = dict(n_recordings=1, frames=120, rgb_size=32, depth_size=24, noise=False)
+    base, double = generate_recordings(**kw)[0], generate_recordings(force_scale=2.0, **kw)[0]
+    fb = base.meta["rest_bias"][2] - base.target
+    fd = double.meta["rest_bias"][2] - double.target
+    assert fd.max() == pytest.approx(2 * fb.max(), rel=0.01)
+    assert np.array_equal(base.depth, double.depth) and not np.any(base.depth == 0)  # ideal sensor: no holes
+
+
+def test_generation_speed_lenient() -> None:
+    """Lenient floor (shared CPUs); bench/synth_speed.py measures the real rate (>= 100 frames/s)."""
+    generate_recordings(n_recordings=1, frames=8, rgb_size=224, depth_size=151)  # warm up
+    start = time.perf_counter()
+    generate_recordings(n_recordings=1, frames=60, rgb_size=224, depth_size=151, seed=2)
+    assert 60 / (time.perf_counter() - start) >= 30
+
+
+def test_cli_and_loader(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    args = ["preset=phantom", f"out={out}", "n_recordings=2", "frames=16", "rgb_size=32", "depth_size=24"]
+    assert main(args) == 0
+    assert "frames/s" in capsys.readouterr().out
+    recs = load_recordings({"root": str(out)})
+    assert [r.name for r in recs] == ["synth-phantom-0-0", "synth-phantom-0-1"]
+    gen = load_recordings(
+        {
+            "root": None,
+            "synthetic": {
+                "preset": "phantom",
+                "n_recordings": 2,
+                "frames": 16,
+                "rgb_size": 32,
+                "depth_size": 24,
+                "views": [0, 1],
+            },
+        }
+    )
+    np.testing.assert_array_equal(gen[1].depth, recs[1].depth)
+    with pytest.raises(SystemExit, match="unknown key"):
+        main([f"out={out}", "frame=3"])
