@@ -30,7 +30,7 @@ def load_checkpoint(path: str | Path) -> ForceLitModule:
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate ``cfg.ckpt_path`` on ``cfg.data``; return the metrics written to the run dir."""
-    from forcevision.train import _output_dir, baselines, evaluate, write_outputs
+    from forcevision.train import _output_dir, baselines, evaluate, write_figures, write_outputs
 
     started = time.perf_counter()
     module = load_checkpoint(cfg.ckpt_path)
@@ -72,7 +72,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     metrics["checkpoint"] = str(Path(cfg.ckpt_path).resolve())
     metrics["model"] = to_container(module.hparams.model)
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
-    write_outputs(out_dir, metrics, rows)
+    write_outputs(out_dir, metrics, rows, **write_figures(out_dir, metrics, rows))
     return metrics
 
 

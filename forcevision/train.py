@@ -149,6 +149,41 @@ def evaluate(trainer: L.Trainer, module: ForceLitModule, dm: ForceDataModule) ->
     return dict(module.eval_results), _prediction_rows(module, dm)
 
 
+def write_figures(
+    out_dir: Path, metrics: dict[str, Any], rows: list[dict[str, Any]], loggers: list[Any] = ()
+) -> dict[str, Path]:
+    """The paper's figures for this run in ``<out_dir>/figures``, also sent to image-capable loggers."""
+    from forcevision import plots
+
+    split = "test" if "test" in metrics else next((s for s in ("all", "val") if s in metrics), None)
+    if split is None or not rows:
+        return {}
+    figs = {
+        "force_over_time": plots.force_over_time(rows, split),
+        "correlation": plots.correlation(rows, split, metrics[split].get("pearson_r")),
+        "per_bin_error": plots.per_bin_error(metrics[split]["per_bin"], title=f"{split} split"),
+    }
+    curves = out_dir / "curves.csv"
+    if curves.is_file():
+        import csv
+
+        with open(curves) as fh:
+            points = [
+                (int(r["epoch"]), float(r["test_mae"])) for r in csv.DictReader(fh) if r.get("test_mae")
+            ]
+        figs["mae_against_epoch"] = plots.mae_against_epoch({"model": points})
+    for name, fig in figs.items():
+        for logger in loggers:
+            experiment = getattr(logger, "experiment", None)
+            if hasattr(experiment, "add_figure"):  # TensorBoard
+                experiment.add_figure(name, fig)
+            elif hasattr(logger, "log_image"):  # Weights & Biases
+                logger.log_image(key=name, images=[fig])
+    return {
+        f"figure {name}": plots.save(fig, out_dir / "figures" / f"{name}.png") for name, fig in figs.items()
+    }
+
+
 def write_outputs(
     out_dir: Path, metrics: dict[str, Any], rows: list[dict[str, Any]], **extra: Path
 ) -> dict[str, Path]:
@@ -225,7 +260,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     }
     metrics["train_mode"] = str(cfg.train_mode)
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
-    write_outputs(out_dir, metrics, rows, **({"checkpoint": Path(best)} if best else {}))
+    figures = write_figures(out_dir, metrics, rows, list(trainer.loggers))
+    write_outputs(out_dir, metrics, rows, **({"checkpoint": Path(best)} if best else {}), **figures)
     return metrics
 
 

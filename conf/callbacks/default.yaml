@@ -12,3 +12,6 @@ early_stopping:
   monitor: val/mae
   mode: min
   patience: 15
+learning_curves:
+  _target_: forcevision.lit.callbacks.LearningCurves
+  dirpath: ${paths.output_dir}

@@ -78,3 +78,16 @@ def test_eval_names_a_missing_checkpoint(tmp_path):
     cfg = compose_train([f"ckpt_path={tmp_path / 'nope.ckpt'}"], tmp_path / "e", config_name="eval")
     with pytest.raises(FileNotFoundError, match="ckpt_path: .*nope.ckpt' is not a file"):
         fv_eval.run(cfg)
+
+
+def test_training_run_writes_figures_and_learning_curves(tmp_path):
+    from forcevision.train import run
+
+    run(compose_train([*TRAIN, f"paths.cache_dir={tmp_path / 'cache'}"], tmp_path / "train"))
+    figures = tmp_path / "train" / "figures"
+    for name in ("force_over_time", "correlation", "per_bin_error", "mae_against_epoch"):
+        png = figures / f"{name}.png"
+        assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    lines = (tmp_path / "train" / "curves.csv").read_text().splitlines()
+    assert lines[0] == "epoch,train_mae,val_mae,test_mae" and len(lines) == 1 + 2  # two epochs
+    assert all(float(x) >= 0 for x in lines[1].split(",")[1:])
