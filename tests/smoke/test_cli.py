@@ -41,3 +41,35 @@ def test_multirun_over_temporal_heads_runs_three_jobs(tmp_path):
         )
     assert heads == {"tcn", "lstm", "single_frame"}
     assert "metrics: " in proc.stdout  # each job ends by saying where its outputs are
+
+
+def test_ablation_multirun_ends_with_a_results_table(tmp_path):
+    sweep = tmp_path / "ablation"
+    cmd = [
+        sys.executable,
+        "-m",
+        "forcevision",
+        "experiment=ablation_liver",
+        "debug=fast",
+        "seed=0,1",
+        "logger=none",
+        f"hydra.sweep.dir={sweep}",
+        f"paths.cache_dir={tmp_path / 'cache'}",
+    ]
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FORCEVISION_OFFLINE": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(list(sweep.glob("*/metrics.json"))) == 8  # 4 models × 2 seeds
+    table = (sweep / "results.md").read_text()
+    lines = [line for line in table.splitlines() if line.startswith("| ") and "---" not in line][1:]
+    assert [line.split(" | ")[0][2:] for line in lines] == [
+        "single_frame_rgb",
+        "rgb_tcn",
+        "pc_tcn",
+        "rpctcn",
+        "baseline: median",
+        "baseline: nearest_frame",
+    ]
+    assert all(line.split(" | ")[1] == "2" for line in lines[:4])  # two seeds per model
+    assert (sweep / "results.csv").read_text().startswith("model,runs,mae,mae_std,")
+    assert "results markdown:" in proc.stdout

@@ -1,0 +1,18 @@
+# @package _global_
+# Table 1 of the paper on the synthetic liver benchmark: single-frame RGB, RGB-TCN, PC-TCN and RPC-TCN
+# × seeds, one multirun; at its end results.md / results.csv / mae_against_epoch.png land in the sweep dir.
+#   python -m forcevision experiment=ablation_liver
+defaults:
+  - override /data: synthetic_liver
+
+task_name: ablation_liver
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      model: single_frame_rgb,rgb_tcn,pc_tcn,rpctcn
+      seed: 0,1,2
+  callbacks:
+    results_table:
+      _target_: forcevision.ablation.ResultsTable

@@ -1,0 +1,172 @@
+"""Ablation tables like the paper's Table 1, from the jobs of a Hydra multirun.
+
+``experiment=ablation_liver`` sweeps the four models × seeds; when the sweep ends, the
+``ResultsTable`` Hydra callback writes ``results.md``, ``results.csv`` and ``mae_against_epoch.png``
+into the sweep dir. ``python -m forcevision.ablation <sweep dir>`` rebuilds them from any sweep.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import statistics
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from forcevision.outputs import atomic_write_text
+
+MODEL_ORDER = ("single_frame_rgb", "rgb_tcn", "pc_tcn", "rpctcn")
+
+
+def collect(sweep_dir: str | Path, split: str = "test") -> list[dict[str, Any]]:
+    """One record per finished job: model (config-group choice), seed, metrics of ``split``, baselines."""
+    records = []
+    for metrics_path in sorted(Path(sweep_dir).glob("*/metrics.json")):
+        job = metrics_path.parent
+        hydra_cfg = (
+            OmegaConf.load(job / ".hydra" / "hydra.yaml")
+            if (job / ".hydra" / "hydra.yaml").exists()
+            else None
+        )
+        choices = hydra_cfg.hydra.runtime.choices if hydra_cfg is not None else {}
+        config = (
+            OmegaConf.load(job / "config.yaml") if (job / "config.yaml").exists() else OmegaConf.create({})
+        )
+        metrics = json.loads(metrics_path.read_text())
+        if split not in metrics:
+            continue
+        records.append(
+            {
+                "job": job.name,
+                "model": str(choices.get("model", "?")),
+                "temporal": str(choices.get("model/temporal", "")),
+                "seed": config.get("seed"),
+                "metrics": metrics[split],
+                "baselines": {k: v.get(split) for k, v in metrics.get("baselines", {}).items()},
+                "curves": job / "curves.csv",
+            }
+        )
+    return records
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
+    vals = [v for v in values if v is not None]
+    if not vals:
+        return None, None
+    return statistics.fmean(vals), (statistics.stdev(vals) if len(vals) > 1 else 0.0)
+
+
+def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows of the table: per model (and per baseline) mean and std over seeds of MAE, % of max and r."""
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for rec in records:
+        groups.setdefault(rec["model"], []).append(rec["metrics"])
+    for rec in records:
+        for name, block in rec["baselines"].items():
+            if block:
+                groups.setdefault(f"baseline: {name}", []).append(block)
+    order = [m for m in MODEL_ORDER if m in groups] + sorted(k for k in groups if k not in MODEL_ORDER)
+    rows = []
+    for name in order:
+        blocks = groups[name]
+        mae, mae_std = _mean_std([b.get("mae") for b in blocks])
+        pom, pom_std = _mean_std([b.get("percent_of_max") for b in blocks])
+        r, _ = _mean_std([b.get("pearson_r") for b in blocks])
+        rows.append(
+            {
+                "model": name,
+                "runs": len(blocks),
+                "mae": mae,
+                "mae_std": mae_std,
+                "percent_of_max": pom,
+                "percent_of_max_std": pom_std,
+                "pearson_r": r,
+            }
+        )
+    return rows
+
+
+def to_markdown(rows: Sequence[dict[str, Any]], title: str = "") -> str:
+    """The table as markdown (MAE in N, mean ± std over seeds)."""
+
+    def f(x: float | None, spec: str) -> str:
+        return "—" if x is None else format(x, spec)
+
+    lines = [f"### {title}", ""] if title else []
+    lines += ["| model | runs | MAE (N) | % of max | Pearson r |", "| --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(
+            f"| {r['model']} | {r['runs']} | {f(r['mae'], '.3f')} ± {f(r['mae_std'], '.3f')} | "
+            f"{f(r['percent_of_max'], '.2f')} ± {f(r['percent_of_max_std'], '.2f')} | {f(r['pearson_r'], '.3f')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_results(sweep_dir: str | Path, split: str = "test") -> dict[str, Path]:
+    """results.md, results.csv and mae_against_epoch.png in ``sweep_dir``; returns their paths."""
+    from forcevision import plots
+
+    sweep_dir = Path(sweep_dir)
+    records = collect(sweep_dir, split)
+    rows = summarise(records)
+    out = {
+        "markdown": atomic_write_text(
+            sweep_dir / "results.md", to_markdown(rows, f"{sweep_dir.name} ({split})")
+        )
+    }
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["model"], lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    out["csv"] = atomic_write_text(sweep_dir / "results.csv", buf.getvalue())
+    curves: dict[str, list[tuple[int, float]]] = {}
+    for rec in records:
+        if rec["curves"].is_file() and (rec["seed"] in (0, None)):
+            with open(rec["curves"]) as fh:
+                curves[rec["model"]] = [
+                    (int(r["epoch"]), float(r["test_mae"])) for r in csv.DictReader(fh) if r["test_mae"]
+                ]
+    if curves:
+        out["figure"] = plots.save(
+            plots.mae_against_epoch(curves, split), sweep_dir / "mae_against_epoch.png"
+        )
+    return out
+
+
+try:
+    from hydra.experimental.callback import Callback
+except ImportError:  # pragma: no cover - hydra always ships it from 1.1
+    Callback = object  # type: ignore[misc,assignment]
+
+
+class ResultsTable(Callback):
+    """Hydra callback: at the end of a multirun, write and print the ablation table of its jobs."""
+
+    def __init__(self, split: str = "test") -> None:
+        self.split = split
+
+    def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
+        paths = write_results(config.hydra.sweep.dir, self.split)
+        print(Path(paths["markdown"]).read_text())
+        for name, path in paths.items():
+            print(f"results {name}: {path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m forcevision.ablation <sweep dir> [split]``."""
+    args = sys.argv[1:] if argv is None else argv
+    if not args:
+        print(__doc__)
+        return 2
+    paths = write_results(args[0], args[1] if len(args) > 1 else "test")
+    print(Path(paths["markdown"]).read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

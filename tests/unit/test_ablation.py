@@ -1,0 +1,34 @@
+"""The ablation table: grouping by model, mean and std over seeds, baselines as rows."""
+
+from __future__ import annotations
+
+import pytest
+
+from forcevision.ablation import summarise, to_markdown
+
+
+def _rec(model: str, seed: int, mae: float) -> dict:
+    block = {"mae": mae, "percent_of_max": mae, "pearson_r": 0.5}
+    return {
+        "model": model,
+        "seed": seed,
+        "metrics": block,
+        "baselines": {"median": {"mae": 9.0, "percent_of_max": 9.0, "pearson_r": None}},
+    }
+
+
+def test_summarise_orders_models_like_table_1_and_averages_seeds():
+    records = [
+        _rec("rpctcn", 0, 1.0),
+        _rec("rpctcn", 1, 3.0),
+        _rec("single_frame_rgb", 0, 5.0),
+        _rec("mine", 0, 2.0),
+    ]
+    rows = summarise(records)
+    assert [r["model"] for r in rows] == ["single_frame_rgb", "rpctcn", "baseline: median", "mine"]
+    rpc = rows[1]
+    assert rpc["runs"] == 2 and rpc["mae"] == pytest.approx(2.0) and rpc["mae_std"] == pytest.approx(2**0.5)
+    assert rows[2]["runs"] == 4 and rows[2]["mae"] == 9.0 and rows[2]["pearson_r"] is None
+    md = to_markdown(rows)
+    assert "| rpctcn | 2 | 2.000 ± 1.414 | 2.00 ± 1.41 | 0.500 |" in md
+    assert "| baseline: median | 4 | 9.000 ± 0.000 | 9.00 ± 0.00 | — |" in md
