@@ -46,6 +46,7 @@ def collect(sweep_dir: str | Path, split: str = "test") -> list[dict[str, Any]]:
                 "model": str(choices.get("model", "?")),
                 "temporal": str(choices.get("model/temporal", "")),
                 "seed": config.get("seed"),
+                "split_method": (metrics.get("split") or {}).get("method"),
                 "metrics": metrics[split],
                 "baselines": {k: v.get(split) for k, v in metrics.get("baselines", {}).items()},
                 "curves": job / "curves.csv",
@@ -63,14 +64,22 @@ def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
 
 def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Rows of the table: per model (and per baseline) mean and std over seeds of MAE, % of max and r."""
+    methods = sorted({str(r.get("split_method")) for r in records})
+
+    def label(name: str, rec: dict[str, Any]) -> str:  # several split protocols in one sweep: one row each
+        return f"{name} [{rec.get('split_method')} split]" if len(methods) > 1 else name
+
     groups: dict[str, list[dict[str, Any]]] = {}
     for rec in records:
-        groups.setdefault(rec["model"], []).append(rec["metrics"])
+        groups.setdefault(label(rec["model"], rec), []).append(rec["metrics"])
     for rec in records:
         for name, block in rec["baselines"].items():
             if block:
-                groups.setdefault(f"baseline: {name}", []).append(block)
-    order = [m for m in MODEL_ORDER if m in groups] + sorted(k for k in groups if k not in MODEL_ORDER)
+                groups.setdefault(label(f"baseline: {name}", rec), []).append(block)
+    base = [*MODEL_ORDER, *sorted({r["model"] for r in records} - set(MODEL_ORDER))]
+    base += sorted({f"baseline: {n}" for r in records for n in r["baselines"]})
+    order = [label(b, {"split_method": m}) for m in methods for b in base]
+    order = [k for k in order if k in groups] + sorted(k for k in groups if k not in order)
     rows = []
     for name in order:
         blocks = groups[name]

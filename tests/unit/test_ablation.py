@@ -25,10 +25,24 @@ def test_summarise_orders_models_like_table_1_and_averages_seeds():
         _rec("mine", 0, 2.0),
     ]
     rows = summarise(records)
-    assert [r["model"] for r in rows] == ["single_frame_rgb", "rpctcn", "baseline: median", "mine"]
+    assert [r["model"] for r in rows] == ["single_frame_rgb", "rpctcn", "mine", "baseline: median"]
     rpc = rows[1]
     assert rpc["runs"] == 2 and rpc["mae"] == pytest.approx(2.0) and rpc["mae_std"] == pytest.approx(2**0.5)
-    assert rows[2]["runs"] == 4 and rows[2]["mae"] == 9.0 and rows[2]["pearson_r"] is None
+    assert rows[3]["runs"] == 4 and rows[3]["mae"] == 9.0 and rows[3]["pearson_r"] is None
     md = to_markdown(rows)
     assert "| rpctcn | 2 | 2.000 ± 1.414 | 2.00 ± 1.41 | 0.500 |" in md
     assert "| baseline: median | 4 | 9.000 ± 0.000 | 9.00 ± 0.00 | — |" in md
+
+
+def test_two_split_protocols_in_one_sweep_get_their_own_rows():
+    records = [
+        {**_rec("rpctcn", 0, 1.0), "split_method": "blocked"},
+        {**_rec("rpctcn", 0, 0.5), "split_method": "random"},
+    ]
+    names = [r["model"] for r in summarise(records)]
+    assert names == [
+        "rpctcn [blocked split]",
+        "baseline: median [blocked split]",
+        "rpctcn [random split]",
+        "baseline: median [random split]",
+    ]
