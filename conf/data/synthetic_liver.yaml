@@ -33,4 +33,5 @@ points:
   sampling: stride   # stride (reference) | random | farthest (farthest-point, from the first valid point)
   centring: reference  # reference (fixed constants) | per_frame (the paper's equations)
 batch_size: 32
+clip_centres: 16     # train_mode=end_to_end: target frames per clip (a clip encodes centres + 14 frames once)
 num_workers: 0
