@@ -15,12 +15,26 @@ from forcevision.data.recording import Recording
 from forcevision.data.store import write_store
 from forcevision.data.sync import SyncReport, apply_rebias
 
-INGEST_FORMATS = ("gao2018", "folder", "video")
-OPTIONS = ("sync", "on_error", "rebias", "name", "view", "specimen", "video", "show")
+INGEST_FORMATS = ("gao2018", "folder", "video", "rosbag")
+OPTIONS = (
+    "sync",
+    "on_error",
+    "rebias",
+    "name",
+    "view",
+    "specimen",
+    "video",
+    "show",
+    "topics",
+    "stamp",
+    "intrinsics",
+)
 USAGE = (
-    "usage: python -m forcevision.ingest format=gao2018|folder|video source=PATH out=PATH "
+    "usage: python -m forcevision.ingest format=gao2018|folder|video|rosbag source=PATH out=PATH "
     "[sync.method=nearest|linear] [sync.tolerance_ms=10] [on_error=raise|skip] "
-    "[rebias.rest_frames=N | rebias.value=[x,y,z]] [name=…] [view=…] [specimen=…] [video=FILE]"
+    "[rebias.rest_frames=N | rebias.value=[x,y,z]] [name=…] [view=…] [specimen=…] [video=FILE]\n"
+    "  rosbag: topics.rgb=T topics.depth=T topics.force=T [topics.camera_info=T] [stamp=header|bag] "
+    "[intrinsics.fx=… intrinsics.fy=… intrinsics.cx=… intrinsics.cy=…]"
 )
 
 
@@ -63,13 +77,16 @@ def _read(fmt: str, source: Path, opts: Mapping[str, Any], start: Callable[[int]
     if fmt == "gao2018":
         from forcevision.data.formats.gao2018 import read_gao2018
 
-        rec = read_gao2018(source)
+        rec = read_gao2018(source, on_error=on_error)
         start(len(rec))(len(rec))
         force, offset, how = apply_rebias(rec.force, rebias)
-        stamps = rec.t
+        skip = rec.meta.pop("skip_report", None) or {}
         report = SyncReport.by_index(len(rec), "gao2018: frame i is paired with force row i (as upstream)")
-        report.duplicates = int((np.diff(stamps) == 0).sum())
-        report.non_monotonic = int((np.diff(stamps) < 0).sum())
+        report.frames_in = int(skip.get("frames_in", len(rec)))
+        for why, n in (skip.get("dropped") or {}).items():
+            setattr(report, f"dropped_{why}", int(n))
+        report.duplicates, report.non_monotonic = skip.get("duplicates", 0), skip.get("non_monotonic", 0)
+        report.notes.extend(f"skipped {msg}" for msg in skip.get("skipped", []))
         report.rebias, report.rebias_source = offset, how
         rec.force = force
         rec.meta["sync"] = report.to_dict()
@@ -87,6 +104,16 @@ def _read(fmt: str, source: Path, opts: Mapping[str, Any], start: Callable[[int]
         from forcevision.data.formats.folder import read_folder
 
         return read_folder(source, **common)
+    if fmt == "rosbag":
+        from forcevision.data.formats.rosbag import read_rosbag
+
+        return read_rosbag(
+            source,
+            topics=opts.get("topics"),
+            stamp=str(opts.get("stamp", "header")),
+            intrinsics=opts.get("intrinsics"),
+            **common,
+        )
     from forcevision.data.formats.video import read_video_recording
 
     return read_video_recording(source, video=opts.get("video"), **common)
@@ -105,6 +132,8 @@ def summarise(rec: Recording, out: Path, seconds: float) -> dict[str, Any]:
         "dropped": {
             "no_force_within_tolerance": rep.get("dropped_no_force", 0),
             "bad_stamp": rep.get("dropped_bad_stamp", 0),
+            "unreadable_frame": rep.get("dropped_unreadable_frame", 0),
+            "bad_force_row": rep.get("dropped_bad_force_row", 0),
         },
         "duplicates": rep.get("duplicates", 0),
         "non_monotonic": rep.get("non_monotonic", 0),

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import mmap
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -10,6 +12,40 @@ from torch.utils.data import Dataset
 
 from forcevision.data.frames import PointCloudSpec, frame_inputs
 from forcevision.data.recording import Recording
+
+#: raw-frame items read between releases of a memory-mapped store's pages (bounds RSS, see release_pages)
+RELEASE_EVERY = 64
+
+
+def release_pages(recording: Recording) -> None:
+    """Unmap the pages of a memory-mapped recording this process touched, so RSS stays bounded.
+
+    Reading every window of a store maps all of it into the process (counted in RSS, however large the
+    store); the pages stay in the OS page cache, so re-reading them later is a cheap minor fault.
+    """
+    advice = getattr(mmap, "MADV_DONTNEED", None)
+    if advice is None:
+        return
+    for key in ("rgb", "depth", "state"):
+        arr = getattr(recording, key, None)
+        handle = getattr(arr, "_mmap", None)
+        # read-only maps only: dropping pages of a copy-on-write map would discard its changes
+        if handle is not None and getattr(arr, "mode", None) == "r" and hasattr(handle, "madvise"):
+            handle.madvise(advice)
+
+
+class _PageReleaser:
+    """Calls release_pages on a recording every RELEASE_EVERY raw items read from it."""
+
+    def __init__(self) -> None:
+        self.reads: dict[int, int] = {}
+
+    def tick(self, index: int, recording: Recording) -> None:
+        n = self.reads.get(index, 0) + 1
+        if n >= RELEASE_EVERY:
+            release_pages(recording)
+            n = 0
+        self.reads[index] = n
 
 
 class FrameDataset(Dataset):
@@ -26,6 +62,7 @@ class FrameDataset(Dataset):
         self.keys = tuple(sorted(keys))
         self.points = points
         self.items = [(rec, int(f)) for rec in sorted(frames) for f in frames[rec]]
+        self._pages = _PageReleaser()
 
     def __len__(self) -> int:
         return len(self.items)
@@ -36,6 +73,7 @@ class FrameDataset(Dataset):
         item: dict[str, object] = {k: torch.from_numpy(v[0]) for k, v in inputs.items()}
         item["recording"] = rec
         item["frame"] = frame
+        self._pages.tick(rec, self.recordings[rec])
         return item
 
 
@@ -61,6 +99,7 @@ class WindowDataset(Dataset):
         self.keys = tuple(sorted(keys))
         self.points = points or PointCloudSpec()
         self.features = features
+        self._pages = _PageReleaser()
         self.items = [(rec, int(f)) for rec, tgt in targets for f in tgt]
         for rec, f in self.items[:1] + self.items[-1:]:
             n = len(recordings[rec])
@@ -87,4 +126,25 @@ class WindowDataset(Dataset):
         else:
             inputs = frame_inputs(recording, window, self.keys, self.points)
             item.update({k: torch.from_numpy(v) for k, v in inputs.items()})
+            self._pages.tick(rec, recording)
         return item
+
+
+def collate_windows(items: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Batch window items as default_collate does (same keys, dtypes, shapes), stacking with numpy.
+
+    torch.stack's multi-threaded copy stalls on a loaded machine (up to ~100× slower on 2 shared cores);
+    a single-threaded numpy copy does not. Pass as ``DataLoader(collate_fn=collate_windows)``.
+    """
+    first = items[0]
+    out: dict[str, Any] = {}
+    for key, value in first.items():
+        if isinstance(value, Mapping):
+            out[key] = collate_windows([it[key] for it in items])
+        elif isinstance(value, torch.Tensor):
+            out[key] = torch.from_numpy(np.stack([it[key].numpy() for it in items]))
+        elif isinstance(value, int):
+            out[key] = torch.tensor([it[key] for it in items], dtype=torch.int64)
+        else:
+            out[key] = [it[key] for it in items]
+    return out

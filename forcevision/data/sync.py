@@ -26,6 +26,8 @@ class SyncReport:
     frames_kept: int
     dropped_no_force: int = 0
     dropped_bad_stamp: int = 0
+    dropped_unreadable_frame: int = 0
+    dropped_bad_force_row: int = 0
     duplicates: int = 0
     non_monotonic: int = 0
     error_ms_p50: float | None = None

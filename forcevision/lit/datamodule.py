@@ -10,7 +10,7 @@ import numpy as np
 from torch.utils.data import DataLoader
 
 from forcevision.data.clips import ClipDataset, collate_clips
-from forcevision.data.datasets import WindowDataset
+from forcevision.data.datasets import WindowDataset, collate_windows
 from forcevision.data.frames import PointCloudSpec, needed_frames
 from forcevision.data.loading import load_recordings
 from forcevision.data.recording import Recording
@@ -159,7 +159,7 @@ class ForceDataModule(L.LightningDataModule):
             num_workers=workers,
             persistent_workers=workers > 0,
             drop_last=False,
-            collate_fn=collate_clips if clips else None,
+            collate_fn=collate_clips if clips else collate_windows,
         )
 
     def train_dataloader(self) -> DataLoader:

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from forcevision.data.recording import Intrinsics, Recording
-from forcevision.data.sync import SyncError, synchronise
+from forcevision.data.sync import SyncError, SyncResult, synchronise
 
 IMAGE_SUFFIXES = (".png",)
 STAMP_COLUMNS = ("t_ns", "stamp")
@@ -24,6 +24,10 @@ Progress = Callable[[int], None]
 
 class FolderFormatError(ValueError):
     """A file of a folder/video recording is missing or malformed; the message names the file (and line)."""
+
+
+class UnreadableFrameError(FolderFormatError):
+    """An image file is truncated or cannot be decoded (``on_error=skip`` drops its frame)."""
 
 
 def read_camera(root: Path) -> tuple[Intrinsics, float]:
@@ -56,7 +60,12 @@ def image_files(folder: Path) -> list[Path]:
     return files
 
 
+def _is_blank(row: list[str]) -> bool:
+    return not row or all(not c.strip() for c in row)
+
+
 def _csv_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """Header and (line, row) pairs; blank rows inside the data are kept (callers report them)."""
     if not path.is_file():
         raise FolderFormatError(f"missing file {path}")
     with open(path, newline="", encoding="utf-8") as fh:
@@ -65,7 +74,9 @@ def _csv_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
             header = [c.strip() for c in next(reader)]
         except StopIteration:
             raise FolderFormatError(f"{path} is empty") from None
-        rows = [(reader.line_num, row) for row in reader if row and any(c.strip() for c in row)]
+        rows = [(reader.line_num, row) for row in reader]
+    while rows and _is_blank(rows[-1][1]):  # trailing blank lines are harmless
+        rows.pop()
     if not rows:
         raise FolderFormatError(f"{path} has no data rows")
     return header, rows
@@ -87,6 +98,8 @@ def read_frame_stamps(path: Path, n_frames: int) -> tuple[np.ndarray, list[int]]
     stamps = np.full(n_frames, -1, dtype=np.int64)
     lines = [0] * n_frames
     for line, row in rows:
+        if _is_blank(row):
+            raise FolderFormatError(f"{path}, line {line}: empty row")
         try:
             frame, stamp = int(row[fcol]), int(row[scol])
         except (IndexError, ValueError):
@@ -106,8 +119,13 @@ def read_frame_stamps(path: Path, n_frames: int) -> tuple[np.ndarray, list[int]]
     return stamps, lines
 
 
-def read_force_csv(path: Path) -> tuple[np.ndarray, np.ndarray, list[int]]:
-    """Force stamps int64 [M], values float32 [M,3] and file lines from force.csv (t_ns,fx,fy,fz)."""
+def read_force_csv(
+    path: Path, on_error: str = "raise", skipped: list[str] | None = None
+) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Force stamps int64 [M], values float32 [M,3] and file lines from force.csv (t_ns,fx,fy,fz).
+
+    With ``on_error="skip"`` empty, unparsable and non-finite rows are left out and described in ``skipped``.
+    """
     header, rows = _csv_rows(path)
     scol = _stamp_col(path, header)
     missing = [c for c in FORCE_COLUMNS if c not in header]
@@ -116,27 +134,44 @@ def read_force_csv(path: Path) -> tuple[np.ndarray, np.ndarray, list[int]]:
     cols = [header.index(c) for c in FORCE_COLUMNS]
     stamps, values, lines = [], [], []
     for line, row in rows:
-        try:
-            stamp = int(row[scol])
-            vals = [float(row[c]) for c in cols]
-        except (IndexError, ValueError):
-            raise FolderFormatError(f"{path}, line {line}: missing or unparsable value in {row!r}") from None
-        if not all(math.isfinite(v) for v in vals):
-            raise FolderFormatError(f"{path}, line {line}: non-finite force {vals}")
+        problem = None
+        if _is_blank(row):
+            problem = f"{path}, line {line}: empty row"
+        else:
+            try:
+                stamp = int(row[scol])
+                vals = [float(row[c]) for c in cols]
+            except (IndexError, ValueError):
+                problem = f"{path}, line {line}: missing or unparsable value in {row!r}"
+            else:
+                if not all(math.isfinite(v) for v in vals):
+                    problem = f"{path}, line {line}: non-finite force {vals}"
+        if problem is not None:
+            if on_error != "skip":
+                raise FolderFormatError(problem + " (on_error=skip drops such rows)")
+            if skipped is not None:
+                skipped.append(problem)
+            continue
         stamps.append(stamp)
         values.append(vals)
         lines.append(line)
-    return np.asarray(stamps, dtype=np.int64), np.asarray(values, dtype=np.float32), lines
+    if not stamps:
+        raise FolderFormatError(f"{path}: every data row was skipped as unusable")
+    return (
+        np.asarray(stamps, dtype=np.int64),
+        np.asarray(values, dtype=np.float32).reshape(-1, 3),
+        lines,
+    )
 
 
 def decode_png(path: Path, depth: bool) -> np.ndarray:
     """One frame: RGB uint8 [H,W,3] or depth uint16 [h,w]; truncated/undecodable/8-bit depth raise."""
     data = path.read_bytes()
     if path.suffix.lower() == ".png" and b"IEND" not in data[-16:]:
-        raise FolderFormatError(f"image {path} is truncated (no PNG end chunk)")
+        raise UnreadableFrameError(f"image {path} is truncated (no PNG end chunk)")
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED if depth else cv2.IMREAD_COLOR)
     if img is None:
-        raise FolderFormatError(f"cannot decode image {path}")
+        raise UnreadableFrameError(f"cannot decode image {path}")
     if depth:
         if img.dtype == np.uint8:
             raise FolderFormatError(
@@ -150,22 +185,59 @@ def decode_png(path: Path, depth: bool) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-def read_images(files: list[Path], depth: bool, progress: Progress | None = None) -> np.ndarray:
-    """Decode ``files`` into one array, checking every frame has the first frame's size."""
+def read_images(
+    files: list[Path],
+    depth: bool,
+    progress: Progress | None = None,
+    on_error: str = "raise",
+    unreadable: dict[int, str] | None = None,
+) -> np.ndarray:
+    """Decode ``files`` into one array, checking every frame has the first frame's size.
+
+    With ``on_error="skip"`` a truncated/undecodable file leaves its slot zero and is recorded in
+    ``unreadable`` (position → message); the caller drops those frames.
+    """
     out: np.ndarray | None = None
+    first: Path | None = None
     for i, path in enumerate(files):
-        img = decode_png(path, depth)
+        try:
+            img = decode_png(path, depth)
+        except UnreadableFrameError as exc:
+            if on_error != "skip":
+                raise UnreadableFrameError(f"{exc} (on_error=skip drops such frames)") from None
+            if unreadable is not None:
+                unreadable[i] = str(exc)
+            if progress is not None:
+                progress(1)
+            continue
         if out is None:
-            out = np.empty((len(files), *img.shape), dtype=img.dtype)
+            out, first = np.zeros((len(files), *img.shape), dtype=img.dtype), path
         elif img.shape != out.shape[1:]:
+            assert first is not None
             raise FolderFormatError(
-                f"image {path} has size {img.shape}, but the first frame {files[0].name} has {out.shape[1:]}"
+                f"image {path} has size {img.shape}, but the first frame {first.name} has {out.shape[1:]}"
             )
         out[i] = img
         if progress is not None:
             progress(1)
-    assert out is not None
+    if out is None:
+        raise FolderFormatError(f"no decodable frame among {len(files)} files in {files[0].parent}")
     return out
+
+
+def drop_unreadable(rgb: np.ndarray, depth: np.ndarray, res: SyncResult, unreadable: Mapping[int, str]):
+    """Remove the frames (positions in ``res.indices``) whose rgb or depth file could not be read."""
+    if not unreadable:
+        return rgb, depth, res
+    keep = np.ones(len(res.indices), dtype=bool)
+    keep[sorted(unreadable)] = False
+    if not keep.any():
+        raise FolderFormatError(f"every frame was unreadable; first: {unreadable[min(unreadable)]}")
+    report = res.report
+    report.dropped_unreadable_frame += int((~keep).sum())
+    report.frames_kept = int(keep.sum())
+    report.notes.extend(f"skipped {msg}" for _, msg in sorted(unreadable.items()))
+    return rgb[keep], depth[keep], SyncResult(res.indices[keep], res.force[keep], report)
 
 
 def sync_streams(
@@ -174,9 +246,10 @@ def sync_streams(
     """frames.csv + force.csv of ``root`` synchronised (see forcevision.data.sync)."""
     frames_csv, force_csv = root / "frames.csv", root / "force.csv"
     frame_t, frame_lines = read_frame_stamps(frames_csv, n_frames)
-    force_t, force, force_lines = read_force_csv(force_csv)
+    skipped: list[str] = []
+    force_t, force, force_lines = read_force_csv(force_csv, on_error, skipped)
     try:
-        return frame_t, synchronise(
+        res = synchronise(
             frame_t,
             force_t,
             force,
@@ -191,6 +264,9 @@ def sync_streams(
         )
     except SyncError as exc:
         raise FolderFormatError(str(exc)) from None
+    res.report.dropped_bad_force_row = len(skipped)
+    res.report.notes.extend(f"skipped {msg}" for msg in skipped)
+    return frame_t, res
 
 
 def read_folder(
@@ -211,15 +287,25 @@ def read_folder(
         raise FolderFormatError(f"missing folder {root}")
     intr, depth_scale = read_camera(root)
     rgb_files, depth_files = image_files(root / "rgb"), image_files(root / "depth")
-    if len(rgb_files) != len(depth_files):
+    rgb_names, depth_names = {p.name for p in rgb_files}, {p.name for p in depth_files}
+    if len(rgb_files) != len(depth_files):  # names may differ between the folders; counts may not
+        only_rgb, only_depth = sorted(rgb_names - depth_names), sorted(depth_names - rgb_names)
+        detail = "; ".join(
+            f"missing from {root / sub}: {', '.join(names[:10])}"
+            for sub, names in (("rgb", only_depth), ("depth", only_rgb))
+            if names
+        )
         raise FolderFormatError(
             f"{root / 'rgb'} has {len(rgb_files)} frames but {root / 'depth'} has {len(depth_files)}"
+            + (f" ({detail})" if detail else "")
         )
     frame_t, res = sync_streams(root, len(rgb_files), sync or {}, on_error, rebias)
     keep = res.indices.tolist()
     tick = progress(2 * len(keep)) if progress else None
-    rgb = read_images([rgb_files[i] for i in keep], depth=False, progress=tick)
-    depth = read_images([depth_files[i] for i in keep], depth=True, progress=tick)
+    bad: dict[int, str] = {}
+    rgb = read_images([rgb_files[i] for i in keep], False, tick, on_error, bad)
+    depth = read_images([depth_files[i] for i in keep], True, tick, on_error, bad)
+    rgb, depth, res = drop_unreadable(rgb, depth, res, bad)
     return synced_recording(root, name, "folder", rgb, depth, frame_t, res, intr, depth_scale)
 
 

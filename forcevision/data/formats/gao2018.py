@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from forcevision.data.recording import GAO2018_INTRINSICS, Intrinsics, Recording
+from forcevision.data.sync import SyncError, _clean_frames
 
 FORCE_COLUMNS = ("field.wrench.force.x", "field.wrench.force.y", "field.wrench.force.z")
 STAMP_COLUMN = "field.header.stamp"
@@ -55,34 +56,51 @@ def _frame_files(folder: Path) -> list[Path]:
     return [numbers[i] for i in range(1, n + 1)]
 
 
-def _read_frames(files: list[Path], depth: bool) -> np.ndarray:
+def _decode(path: Path, flag: int) -> tuple[np.ndarray | None, str]:
+    data = path.read_bytes()
+    if b"IEND" not in data[-16:]:
+        return None, f"image {path} is truncated (no PNG end chunk)"
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+    return img, "" if img is not None else f"cannot decode image {path}"
+
+
+def _read_frames(files: list[Path], depth: bool, on_error: str, unreadable: dict[int, str]) -> np.ndarray:
     flag = cv2.IMREAD_UNCHANGED if depth else cv2.IMREAD_COLOR
     out: np.ndarray | None = None
     first_shape: tuple[int, ...] = ()
+    first = files[0]
     for i, path in enumerate(files):
-        img = cv2.imread(str(path), flag)
+        img, problem = _decode(path, flag)
         if img is None:
-            raise Gao2018FormatError(f"cannot decode image {path}")
+            if on_error != "skip":
+                raise Gao2018FormatError(f"{problem} (on_error=skip drops such frames)")
+            unreadable[i] = problem
+            continue
         if depth and (img.dtype != np.uint16 or img.ndim != 2):
             raise Gao2018FormatError(
                 f"depth image {path} must be single-channel 16-bit, got {img.dtype} with shape {img.shape}"
             )
         if out is None:
-            first_shape = img.shape
-            out = np.empty((len(files), *img.shape), dtype=img.dtype)
+            first_shape, first = img.shape, path
+            out = np.zeros((len(files), *img.shape), dtype=img.dtype)
         elif img.shape != first_shape:
             raise Gao2018FormatError(
-                f"image {path} has size {img.shape}, but the first frame {files[0].name} has {first_shape}"
+                f"image {path} has size {img.shape}, but the first frame {first.name} has {first_shape}"
             )
         if depth:
             out[i] = img
         else:
             cv2.cvtColor(img, cv2.COLOR_BGR2RGB, dst=out[i])
-    assert out is not None
+    if out is None:
+        raise Gao2018FormatError(f"no decodable frame among the {len(files)} files of {files[0].parent}")
     return out
 
 
-def _read_force_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
+def _read_force_csv(
+    path: Path, on_error: str = "raise", bad: dict[int, str] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Forces float32 [N,3] and stamps int64 [N], one per data row; with ``on_error="skip"`` an unusable
+    row keeps its place (NaN force, stamp -1: frame i pairs with row i) and is described in ``bad``."""
     with open(path, newline="") as fh:
         reader = csv.reader(fh)
         try:
@@ -98,18 +116,25 @@ def _read_force_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
         forces: list[tuple[float, float, float]] = []
         for row in reader:
             line = reader.line_num
+            problem = None
             if not row or all(not c.strip() for c in row):
-                raise Gao2018FormatError(f"force file {path}, line {line}: empty row")
-            try:
-                stamp_txt = row[cols[STAMP_COLUMN]].strip()
-                values = tuple(float(row[cols[c]]) for c in FORCE_COLUMNS)
-                stamp = int(stamp_txt)
-            except (IndexError, ValueError):
-                raise Gao2018FormatError(
-                    f"force file {path}, line {line}: missing or unparsable value in {row!r}"
-                ) from None
-            if not all(math.isfinite(v) for v in values):
-                raise Gao2018FormatError(f"force file {path}, line {line}: non-finite force {values}")
+                problem = f"force file {path}, line {line}: empty row"
+            else:
+                try:
+                    stamp_txt = row[cols[STAMP_COLUMN]].strip()
+                    values = tuple(float(row[cols[c]]) for c in FORCE_COLUMNS)
+                    stamp = int(stamp_txt)
+                except (IndexError, ValueError):
+                    problem = f"force file {path}, line {line}: missing or unparsable value in {row!r}"
+                else:
+                    if not all(math.isfinite(v) for v in values):
+                        problem = f"force file {path}, line {line}: non-finite force {values}"
+            if problem is not None:
+                if on_error != "skip":
+                    raise Gao2018FormatError(problem + " (on_error=skip drops its frame)")
+                if bad is not None:
+                    bad[len(forces)] = problem
+                stamp, values = -1, (math.nan,) * 3
             stamps.append(stamp)
             forces.append(values)  # type: ignore[arg-type]
     if not forces:
@@ -117,12 +142,17 @@ def _read_force_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(forces, dtype=np.float32), np.asarray(stamps, dtype=np.int64)
 
 
-def read_gao2018(root: str | Path, name: str | None = None) -> Recording:
+def read_gao2018(root: str | Path, name: str | None = None, on_error: str = "raise") -> Recording:
     """Read one Gao 2018 recording; ``name`` is its id (e.g. "1-1"), needed only if root holds several.
 
     Frames data{1..N}.png are 1-based; RGB is converted from OpenCV's BGR to RGB; depth is 16-bit
-    millimetres; frame i is synchronised with CSV row i (as upstream: frames carry no timestamps).
+    millimetres; frame i is synchronised with CSV row i (as upstream: frames carry no timestamps), and
+    stamps must strictly increase. ``on_error="skip"`` drops the frames whose image is unreadable, whose
+    force row is empty/unparsable/non-finite or whose stamp repeats or goes back; ``meta["dropped"]``
+    counts them by reason and ``meta["skipped"]`` says which.
     """
+    if on_error not in ("raise", "skip"):
+        raise ValueError(f"on_error: must be one of raise, skip, got '{on_error}'")
     root = Path(root)
     if not root.is_dir():
         raise Gao2018FormatError(f"missing folder {root}")
@@ -142,27 +172,60 @@ def read_gao2018(root: str | Path, name: str | None = None) -> Recording:
         raise Gao2018FormatError(
             f"{rgb_dir} has {len(rgb_files)} frames but {depth_dir} has {len(depth_files)}"
         )
-    force, stamps = _read_force_csv(force_path)
+    bad_rows: dict[int, str] = {}
+    force, stamps = _read_force_csv(force_path, on_error, bad_rows)
     if len(force) != len(rgb_files):
-        raise Gao2018FormatError(
-            f"{force_path} has {len(force)} rows but {rgb_dir} has {len(rgb_files)} frames"
+        n, m = len(force), len(rgb_files)
+        extra = (
+            f"no force row for {rgb_files[n].name}..{rgb_files[-1].name}"
+            if n < m
+            else f"rows from line {m + 2} on have no frame"
         )
-    rgb = _read_frames(rgb_files, depth=False)
-    depth = _read_frames(depth_files, depth=True)
+        raise Gao2018FormatError(f"{force_path} has {n} rows but {rgb_dir} has {m} frames ({extra})")
+    unreadable: dict[int, str] = {}
+    rgb = _read_frames(rgb_files, False, on_error, unreadable)
+    depth = _read_frames(depth_files, True, on_error, unreadable)
+    keep = np.ones(len(force), dtype=bool)
+    keep[list(bad_rows) + list(unreadable)] = False
+    ok = np.flatnonzero(keep)
+    bad_stamp: dict[int, str] = {}
+    try:
+        clean, dup, back = _clean_frames(stamps[ok], on_error, str(force_path), [int(i) + 2 for i in ok])
+    except SyncError as exc:
+        raise Gao2018FormatError(str(exc)) from None
+    for i in np.setdiff1d(ok, ok[clean]).tolist():
+        bad_stamp[i] = f"force file {force_path}, line {i + 2}: stamp {stamps[i]} does not increase"
+    keep[list(bad_stamp)] = False
+    if not keep.any():
+        raise Gao2018FormatError(f"{root}: every frame was dropped (on_error=skip)")
+    skipped = {**bad_rows, **unreadable, **bad_stamp}
+    meta = {
+        "source": str(root),
+        "format": "gao2018",
+        "recording_id": rid,
+        "sync": "by_index",
+        "n_frames": int(keep.sum()),
+    }
+    if skipped:
+        meta["skip_report"] = {
+            "frames_in": len(rgb_files),
+            "dropped": {
+                "unreadable_frame": len(set(unreadable) - set(bad_rows)),
+                "bad_force_row": len(bad_rows),
+                "bad_stamp": len(bad_stamp),
+            },
+            "duplicates": dup,
+            "non_monotonic": back,
+            "skipped": [f"{rgb_files[i].name}: {msg}" for i, msg in sorted(skipped.items())],
+        }
     return Recording(
         name=rid,
-        rgb=rgb,
-        depth=depth,
-        force=force,
-        t=stamps,
+        rgb=rgb[keep] if skipped else rgb,
+        depth=depth[keep] if skipped else depth,
+        force=force[keep] if skipped else force,
+        t=stamps[keep] if skipped else stamps,
         intrinsics=Intrinsics(*GAO2018_INTRINSICS),
         depth_scale=0.001,
         force_axis=2,
-        meta={
-            "source": str(root),
-            "format": "gao2018",
-            "recording_id": rid,
-            "sync": "by_index",
-            "n_frames": len(rgb_files),
-        },
+        meta=meta,
     )

@@ -12,6 +12,7 @@ import numpy as np
 from forcevision.data.formats.folder import (
     FolderFormatError,
     Progress,
+    drop_unreadable,
     image_files,
     read_camera,
     read_images,
@@ -117,5 +118,7 @@ def read_video_recording(
     keep = res.indices.tolist()
     tick = progress(2 * len(keep)) if progress else None
     rgb = read_video(path, keep, progress=tick)
-    depth = read_images([depth_files[i] for i in keep], depth=True, progress=tick)
+    bad: dict[int, str] = {}
+    depth = read_images([depth_files[i] for i in keep], True, tick, on_error, bad)
+    rgb, depth, res = drop_unreadable(rgb, depth, res, bad)
     return synced_recording(root, name, "video", rgb, depth, frame_t, res, intr, depth_scale, video=path.name)
