@@ -228,7 +228,7 @@ def split_recordings(
 
     ``method``:
 
-    - "blocked" (default): per recording train | gap | val | gap | test (default gap = window length - 1,
+    - "blocked" (default): per recording train | gap | val | gap | test (default gap = max(window length - 1, 2·margin),
       so windows of different splits share no frame; default fractions 0.7/0.1/0.2);
     - "random": the paper's seeded random split per recording (seed combined with the recording index;
       default fractions 0.8/0.05/0.15);
@@ -248,7 +248,9 @@ def split_recordings(
         given = [k for k, v in options.items() if v is not None]
         if given and method != owner:
             raise ValueError(f"data.split.{given[0]} is only used by method {owner!r}, not {method!r}")
-    g = spec.length - 1 if gap is None else gap
+    # the default gap covers the longest window any head is scored with (2·margin + 1), so every head
+    # of an ablation gets the same train/val/test frames
+    g = max(spec.length - 1, 2 * margin) if gap is None else gap
     out: dict[str, list[tuple[int, np.ndarray]]] = {k: [] for k in SPLITS}
     targets = [target_indices(len(rec), spec.lookbehind, spec.lookahead, margin) for rec in recordings]
     if method in ("blocked", "random"):

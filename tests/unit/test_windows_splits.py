@@ -236,3 +236,17 @@ def test_datamodule_passes_split_config() -> None:
     bad = ForceDataModule(_dm_cfg(method="by_meta", test_value=[2]), 14, 0, ["rgb"], recordings=recs)
     with pytest.raises(ValueError, match=r"unknown key data\.split\.test_value; valid keys: .*test_values"):
         bad.setup()
+
+
+def test_every_head_gets_the_same_blocked_split_with_the_default_margin():
+    from forcevision.synth.standin import generate_standin
+
+    recs = generate_standin(n_recordings=2, frames=120, rgb_size=32, depth_size=24)
+    single = split_recordings(
+        recs, WindowSpec(0, 0), method="blocked", margin=7, fractions=(0.7, 0.1, 0.2), seed=0
+    )
+    tcn = split_recordings(
+        recs, WindowSpec(7, 7), method="blocked", margin=7, fractions=(0.7, 0.1, 0.2), seed=0
+    )
+    for s in ("train", "val", "test"):
+        assert [t.tolist() for _, t in single[s]] == [t.tolist() for _, t in tcn[s]]
