@@ -26,14 +26,12 @@ def test_paper_protocol_config(compose):
     assert default.data.split.method == "blocked" and default.callbacks.early_stopping.monitor == "val/mae"
 
 
-def test_lr_after_2000_one_batch_epochs_is_1e_7_in_the_optimizer(compose):
-    """2000 real Lightning epochs, each a single tiny batch (the 'short epoch' stand-in)."""
-    cfg = compose(["experiment=rpctcn_liver", "protocol=paper"])
-    module = ForceLitModule(model=TINY, optim=dict(cfg.optim), max_abs_force=10.0)
-    batch = {"depth": torch.rand(2, 1, 1, 8, 8), "force": torch.zeros(2)}
-    loader = DataLoader([batch], batch_size=None)
+def _fit_one_batch_epochs(optim: dict, epochs: int) -> L.Trainer:
+    """Fit a tiny model for ``epochs`` epochs of a single batch each (the 'short epoch' stand-in)."""
+    module = ForceLitModule(model=TINY, optim=optim, max_abs_force=10.0)
+    loader = DataLoader([{"depth": torch.rand(2, 1, 1, 8, 8), "force": torch.zeros(2)}], batch_size=None)
     trainer = L.Trainer(
-        max_epochs=2000,
+        max_epochs=epochs,
         limit_val_batches=0,
         logger=False,
         enable_checkpointing=False,
@@ -42,6 +40,13 @@ def test_lr_after_2000_one_batch_epochs_is_1e_7_in_the_optimizer(compose):
         accelerator="cpu",
     )
     trainer.fit(module, train_dataloaders=loader)
+    return trainer
+
+
+def test_lr_after_2000_one_batch_epochs_is_1e_7_in_the_optimizer(compose):
+    """2000 real Lightning epochs with the paper protocol's optimizer and schedule."""
+    cfg = compose(["experiment=rpctcn_liver", "protocol=paper"])
+    trainer = _fit_one_batch_epochs(dict(cfg.optim), 2000)
     assert trainer.current_epoch == 2000
     assert trainer.optimizers[0].param_groups[0]["lr"] == pytest.approx(1e-7, rel=1e-9)
 
@@ -49,16 +54,5 @@ def test_lr_after_2000_one_batch_epochs_is_1e_7_in_the_optimizer(compose):
 def test_step_decay_reaches_the_optimizer_through_lightning(compose):
     """The same wiring on a scaled stand-in: step every 2 epochs, 4 epochs → lr × 0.01."""
     cfg = compose(["experiment=rpctcn_liver", "protocol=paper", "optim.step_size=2"])
-    module = ForceLitModule(model=TINY, optim=dict(cfg.optim), max_abs_force=10.0)
-    loader = DataLoader([{"depth": torch.rand(2, 1, 1, 8, 8), "force": torch.zeros(2)}], batch_size=None)
-    trainer = L.Trainer(
-        max_epochs=4,
-        limit_val_batches=0,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        accelerator="cpu",
-    )
-    trainer.fit(module, train_dataloaders=loader)
+    trainer = _fit_one_batch_epochs(dict(cfg.optim), 4)
     assert trainer.optimizers[0].param_groups[0]["lr"] == pytest.approx(1e-7, rel=1e-9)
