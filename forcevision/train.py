@@ -51,7 +51,11 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
     model_cfg = to_container(cfg.model)
     estimator = ForceEstimator(**model_cfg, seed=int(cfg.seed))
     dm = ForceDataModule(
-        to_container(cfg.data), estimator.lookbehind, estimator.lookahead, estimator.input_keys
+        to_container(cfg.data),
+        estimator.lookbehind,
+        estimator.lookahead,
+        estimator.input_keys,
+        clip_centres=int(cfg.data.clip_centres) if cfg.train_mode == "end_to_end" else None,
     )
     dm.setup()
     train_forces = dm.targets("train")

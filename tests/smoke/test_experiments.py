@@ -43,10 +43,16 @@ def test_default_trainer_uses_a_gpu_where_there_is_one(compose):
     assert cfg.data.root is None  # built-in synthetic benchmark by default
 
 
-def test_end_to_end_mode_runs_windows_of_raw_frames(compose):
+def test_end_to_end_mode_trains_on_clips_of_raw_frames(compose):
+    from forcevision.data.clips import ClipDataset
+    from forcevision.train import prepare
+
     cfg = compose(["experiment=rpctcn_liver", "debug=fast", "train_mode=end_to_end", "logger=none"])
+    _, dm = prepare(cfg)
+    assert dm.features is None and isinstance(dm.dataset("train"), ClipDataset)
+    assert dm.clip_centres == cfg.data.clip_centres == 16
     metrics = run(cfg)
-    assert metrics["train_mode"] == "end_to_end" and metrics["test"]["n"] > 0
+    assert metrics["train_mode"] == "end_to_end" and metrics["test"]["n"] == metrics["split"]["test"] > 0
 
 
 def test_unknown_train_mode_is_named(compose):
