@@ -14,7 +14,6 @@ import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
 from forcevision.config import to_container
-from forcevision.data.features import FeatureCache, extract_features
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
 from forcevision.outputs import atomic_write_text
@@ -30,7 +29,14 @@ def load_checkpoint(path: str | Path) -> ForceLitModule:
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate ``cfg.ckpt_path`` on ``cfg.data``; return the metrics written to the run dir."""
-    from forcevision.train import _output_dir, baselines, evaluate, write_figures, write_outputs
+    from forcevision.train import (
+        _output_dir,
+        baselines,
+        evaluate,
+        serve_features,
+        write_figures,
+        write_outputs,
+    )
 
     started = time.perf_counter()
     module = load_checkpoint(cfg.ckpt_path)
@@ -39,18 +45,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     data_cfg["points"] = dict(module.hparams.points or data_cfg.get("points") or {})  # as in training
     dm = ForceDataModule(data_cfg, est.lookbehind, est.lookahead, est.input_keys)
     dm.setup()
-    features = extract_features(
-        est,
-        dm.recordings,
-        dm.frames_needed(dm.eval_splits),
-        dm.points,
-        batch_size=int(cfg.extract.batch_size),
-        device=str(cfg.extract.device),
-        precision=str(cfg.extract.precision),
-        num_workers=int(cfg.extract.num_workers),
-        cache=FeatureCache(cfg.paths.cache_dir) if cfg.extract.cache else None,
-    )
-    dm.use_features(features)
+    serve_features(est, dm, cfg, dm.eval_splits)
     bin_width = float(cfg.metrics.bin_width or module.hparams.bin_width)
     module.max_abs_force = dm.max_abs_force  # percent-of-max of the evaluated data
     module.hparams["bin_width"] = bin_width

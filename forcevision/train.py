@@ -75,21 +75,30 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
     )
     if cfg.train_mode == "staged":
         estimator.encoders.requires_grad_(False)
-        features = extract_features(
-            estimator,
-            dm.recordings,
-            dm.frames_needed(),
-            dm.points,
-            batch_size=int(cfg.extract.batch_size),
-            device=str(cfg.extract.device),
-            precision=str(cfg.extract.precision),
-            num_workers=int(cfg.extract.num_workers),
-            cache=FeatureCache(cfg.paths.cache_dir) if cfg.extract.cache else None,
-        )
+        features = serve_features(estimator, dm, cfg)
         for slot, (mean, std) in feature_statistics(features, dm.training_frames()).items():
             estimator.standardisers[slot].set_statistics(mean, std)
-        dm.use_features(features)
     return module, dm
+
+
+def serve_features(
+    estimator: ForceEstimator, dm: ForceDataModule, cfg: DictConfig, splits: tuple[str, ...] | None = None
+) -> list[dict[str, np.ndarray]]:
+    """Encode (or read from the cache) every frame the splits' windows need, as ``cfg.extract`` says,
+    and make the data module serve those features instead of raw frames."""
+    features = extract_features(
+        estimator,
+        dm.recordings,
+        dm.frames_needed() if splits is None else dm.frames_needed(splits),
+        dm.points,
+        batch_size=int(cfg.extract.batch_size),
+        device=str(cfg.extract.device),
+        precision=str(cfg.extract.precision),
+        num_workers=int(cfg.extract.num_workers),
+        cache=FeatureCache(cfg.paths.cache_dir) if cfg.extract.cache else None,
+    )
+    dm.use_features(features)
+    return features
 
 
 def _prediction_rows(module: ForceLitModule, dm: ForceDataModule) -> list[dict[str, Any]]:
