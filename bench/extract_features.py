@@ -21,7 +21,7 @@ warnings.filterwarnings("ignore")
 
 from forcevision.data.frames import PointCloudSpec, frame_inputs, needed_frames  # noqa: E402
 from forcevision.models.estimator import ForceEstimator  # noqa: E402
-from forcevision.synth.standin import generate_standin  # noqa: E402
+from forcevision.synth.generate import generate_recordings  # noqa: E402
 
 RPCTCN = {
     "encoders": {"rgb": {"name": "vgg16"}, "points": {"name": "pointnet"}},
@@ -46,7 +46,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=8)
     args = parser.parse_args()
 
-    rec = generate_standin("liver", n_recordings=1, frames=args.windows + 14 + 2, seed=0)[0]
+    rec = generate_recordings("liver", n_recordings=1, frames=args.windows + 14 + 2, seed=0)[0]
     est = ForceEstimator(**RPCTCN).eval()
     targets = np.arange(7, 7 + args.windows)
     frames = needed_frames([(0, targets)], 7, 7)[0]

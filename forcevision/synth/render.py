@@ -13,9 +13,32 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from forcevision.data.recording import Intrinsics
+from forcevision.data.recording import GAO2018_INTRINSICS, Intrinsics
 from forcevision.synth.physics import hertz_surface_displacement, hertz_surface_slope
-from forcevision.synth.standin import standin_intrinsics
+
+REFERENCE_CROP = 151  # the reference crop size the Kinect-style intrinsics refer to
+
+
+def depth_intrinsics(depth_size: int) -> Intrinsics:
+    """Depth-grid intrinsics: the reference code's Kinect-style constants, scaled to ``depth_size``."""
+    s = depth_size / REFERENCE_CROP
+    fx, fy, cx, cy = GAO2018_INTRINSICS
+    return Intrinsics(fx * s, fy * s, cx * s, cy * s)
+
+
+def smooth_noise(
+    rng: np.random.Generator, size: int, scales: tuple[float, ...], weights: tuple[float, ...]
+) -> np.ndarray:
+    """Isotropic smooth noise [size, size], zero mean and unit std: blurred white noise, one octave per scale
+    (Gaussian sigma as a fraction of the image size)."""
+    out = np.zeros((size, size), np.float32)
+    for sc, w in zip(scales, weights, strict=True):
+        white = rng.standard_normal((size, size)).astype(np.float32)
+        octave = cv2.GaussianBlur(white, (0, 0), sigmaX=max(sc * size, 0.5), borderType=cv2.BORDER_REFLECT)
+        out += w * octave / (octave.std() + 1e-8)
+    out -= out.mean()
+    return out / (out.std() + 1e-8)
+
 
 #: (tilt of the specimen normal from the optical axis, its azimuth, in-plane rotation, distance) per view
 VIEWS: tuple[tuple[float, float, float, float], ...] = (
@@ -59,7 +82,7 @@ class Camera:
 
 def cameras(depth_size: int, rgb_size: int) -> tuple[Camera, Camera]:
     """Depth and RGB grids: the reference code's Kinect-style crop intrinsics, scaled to each size."""
-    d = standin_intrinsics(depth_size)
+    d = depth_intrinsics(depth_size)
     s = rgb_size / depth_size
     return Camera(depth_size, d.fx, d.fy, d.cx, d.cy), Camera(
         rgb_size, d.fx * s, d.fy * s, d.cx * s, d.cy * s

@@ -10,7 +10,7 @@ from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.splits import blocked_split, random_split, split_recordings
 from forcevision.data.windows import WindowSpec, target_indices, window_indices
 from forcevision.lit.datamodule import ForceDataModule
-from forcevision.synth.standin import generate_standin
+from forcevision.synth.generate import generate_recordings
 
 
 def _rec(n: int, name: str = "r", **meta: object) -> Recording:
@@ -217,7 +217,7 @@ def _dm_cfg(**split: object) -> dict:
 
 
 def test_datamodule_passes_split_config() -> None:
-    recs = generate_standin(n_recordings=3, frames=80, rgb_size=32, depth_size=24)
+    recs = generate_recordings(n_recordings=3, frames=80, rgb_size=32, depth_size=24)
     assert [r.meta["view"] for r in recs] == [0, 1, 2]
     cfg = OmegaConf.create(
         _dm_cfg(method="by_meta", fractions=None, seed=0, gap=None, key="view", test_values=[2])
@@ -239,9 +239,9 @@ def test_datamodule_passes_split_config() -> None:
 
 
 def test_every_head_gets_the_same_blocked_split_with_the_default_margin():
-    from forcevision.synth.standin import generate_standin
+    from forcevision.synth.generate import generate_recordings
 
-    recs = generate_standin(n_recordings=2, frames=120, rgb_size=32, depth_size=24)
+    recs = generate_recordings(n_recordings=2, frames=120, rgb_size=32, depth_size=24)
     single = split_recordings(
         recs, WindowSpec(0, 0), method="blocked", margin=7, fractions=(0.7, 0.1, 0.2), seed=0
     )
