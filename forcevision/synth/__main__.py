@@ -1,4 +1,4 @@
-"""CLI: ``python -m forcevision.synth preset=liver out=<dir> n_recordings=4 frames=300 seed=0`` writes stores."""
+"""CLI: ``python -m forcevision.synth preset=liver out=<dir> n_recordings=6 frames=400 seed=0`` writes stores."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from forcevision.synth.generate import generate_recordings
 DEFAULTS = {
     "preset": "liver",
     "out": None,
-    "n_recordings": 4,
-    "frames": 300,
+    "n_recordings": 6,  # the built-in benchmark's size (conf/data/synthetic_*.yaml)
+    "frames": 400,
     "seed": 0,
     "rgb_size": 224,
     "depth_size": 151,
@@ -23,6 +23,8 @@ DEFAULTS = {
     "n_tools": 1,
     "force_scale": 1.0,
     "noise": True,
+    "rest_fraction": 0.1,
+    "elastic": False,
 }
 
 

@@ -9,6 +9,7 @@ Everything is drawn from numpy generators seeded by (seed, recording index, pres
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -25,13 +26,13 @@ from forcevision.synth.render import (
     depth_sensor,
     projector_shadow,
     shade_tool,
+    smooth_noise,
     tool_patch,
     view_pose,
 )
-from forcevision.synth.standin import _smooth_noise
 
 FPS = 30.0
-REST_FRACTION = 0.27  # the real recording rests ~190 of 700 frames
+REST_FRACTION = 0.1  # share of frames at rest before the first press (the real sample rests 27%: ~190 of 700)
 FIELD_EXTENT = 0.16  # m, half width of the specimen-frame grid
 FIELD_SIZE = 320
 PLATE_COLOUR = (0.55, 0.56, 0.58)
@@ -54,16 +55,16 @@ def make_field(rng: np.random.Generator, preset: TissuePreset) -> Field:
     )
     edge = np.clip((outline - rho) / 0.005, 0.0, 1.0)
     edge = edge * edge * (3 - 2 * edge)
-    relief = _smooth_noise(rng, g, (0.05, 0.02), (1.0, 0.5))
+    relief = smooth_noise(rng, g, (0.05, 0.02), (1.0, 0.5))
     height = (preset.thickness * edge + preset.bump * relief * edge).astype(np.float32)
     scales = tuple(s / (2 * FIELD_EXTENT) for s in preset.mottle_scales)
-    mottle = _smooth_noise(rng, g, scales, tuple(0.6**i for i in range(len(scales))))
+    mottle = smooth_noise(rng, g, scales, tuple(0.6**i for i in range(len(scales))))
     m = np.clip(0.5 + 0.28 * mottle, 0, 1)[..., None]
     tissue = (
         np.asarray(preset.colour_dark, np.float32) * (1 - m) + np.asarray(preset.colour_light, np.float32) * m
     )
     plate = (
-        np.asarray(PLATE_COLOUR, np.float32) * (1 + 0.05 * _smooth_noise(rng, g, (0.01,), (1.0,)))[..., None]
+        np.asarray(PLATE_COLOUR, np.float32) * (1 + 0.05 * smooth_noise(rng, g, (0.01,), (1.0,)))[..., None]
     )
     e = edge[..., None].astype(np.float32)
     albedo = (tissue * e + plate * (1 - e)).astype(np.float32)
@@ -201,11 +202,12 @@ def _make_recording(
     n_tools: int,
     noise: bool,
     force_scale: float,
+    rest_fraction: float,
     progress: Callable[[int], None] | None,
 ) -> Recording:
     rng = np.random.default_rng([seed, index, list(PRESETS).index(preset.name)])
     n, dt = frames, 1.0 / FPS
-    n_rest = int(round(REST_FRACTION * n))
+    n_rest = int(round(rest_fraction * n))
     scene = _Scene(rng, preset, view, rgb_size, depth_size)
     tr = _trajectories(rng, scene, n, n_rest, n_tools, tool)
     youngs = preset.youngs * float(np.exp(rng.normal(0.0, preset.stiffness_spread)))
@@ -237,7 +239,7 @@ def _make_recording(
     bottom = np.concatenate([tr["xy"], (surf + tr["height"])[..., None]], axis=-1)  # [n_tools, n, 3] specimen
     centre_s = bottom + np.array([0.0, 0.0, tool.tip_radius])
     end_s = centre_s + tool.shaft_length * tr["axis"][:, None, :]
-    bottom_c, centre_c, end_c = (scene.pose.to_camera(a) for a in (bottom, centre_s, end_s))
+    centre_c, end_c = (scene.pose.to_camera(a) for a in (centre_s, end_s))
     taper = 0.6 * preset.thickness
     contacts = [
         [(tr["xy"][j, i], float(tr["delta"][j, i]), tool.tip_radius, taper) for j in range(n_tools)]
@@ -251,8 +253,9 @@ def _make_recording(
     t0 = 1_600_000_000_000_000_000 + int(seed) * 10**12 + index * 10**10
     jitter = rng.integers(-2_000_000, 2_000_000, size=n)
     t = t0 + np.rint(np.arange(n) * 1e9 / FPS).astype(np.int64) + jitter
-    vel = np.gradient(bottom_c, dt, axis=1)
-    state = np.concatenate([np.concatenate([bottom_c[j], vel[j]], axis=1) for j in range(n_tools)], axis=1)
+    # robot kinematics live in the robot's base frame, registered to the plate, not in the camera's
+    vel = np.gradient(bottom, dt, axis=1)
+    state = np.concatenate([np.concatenate([bottom[j], vel[j]], axis=1) for j in range(n_tools)], axis=1)
     fields = [f"{a}{j}" for j in range(n_tools) for a in ("x", "y", "z", "vx", "vy", "vz")]
     meta = {
         "generator": "synth",
@@ -270,6 +273,7 @@ def _make_recording(
         "force_scale": force_scale,
         "rest_bias": bias.tolist(),
         "rest_frames": n_rest,
+        "elastic": not any(preset.prony_g),
         "fps": FPS,
         "noise": noise,
         "tool_radius": tool.tip_radius,
@@ -277,7 +281,8 @@ def _make_recording(
         "rgb_intrinsics": [scene.cam_c.fx, scene.cam_c.fy, scene.cam_c.cx, scene.cam_c.cy],
         "camera_from_specimen": {"origin": scene.pose.origin.tolist(), "axes": scene.pose.axes.tolist()},
         "state_fields": fields,
-        "state_frame": "camera (m, m/s): bottom point of each tool tip",
+        "state_frame": "plate (m, m/s; z up from the plate, the robot base registered to it): bottom point of "
+        "each tool tip",
     }
     return Recording(
         name=f"synth-{preset.name}-{seed}-{index}",
@@ -314,22 +319,42 @@ def generate_recordings(
     n_tools: int = 1,
     force_scale: float = 1.0,
     noise: bool = True,
+    rest_fraction: float = REST_FRACTION,
+    elastic: bool = False,
     progress: Callable[[int], None] | None = None,
 ) -> list[Recording]:
     """Generate ``n_recordings`` deterministic recordings of a preset ("liver" or "phantom") at 30 fps.
 
     Recording i uses viewpoint ``views[i % len(views)]`` (default all four) and alternating instruments;
     ``n_tools`` (1 or 2) instruments press at once; ``force_scale`` scales the force range (the modulus);
-    ``noise`` False gives ideal sensors (no force/depth noise, no depth holes). ``progress`` gets frame counts.
+    ``noise`` False gives ideal sensors (no force/depth noise, no depth holes); ``rest_fraction`` is the share
+    of frames at rest before the first press; ``elastic`` True switches relaxation off (a control: same scene,
+    same presses, no hysteresis). ``progress`` gets frame counts.
     """
     p = get_preset(preset, force_scale)
+    if elastic:
+        p = replace(p, prony_g=tuple(0.0 for _ in p.prony_g))
+    if not 0.0 <= rest_fraction < 1.0:
+        raise ValueError(f"rest_fraction must be in [0, 1), got {rest_fraction}")
     if frames < 8:
         raise ValueError(f"frames must be >= 8, got {frames}")
     if n_tools not in (1, 2):
         raise ValueError(f"n_tools must be 1 or 2, got {n_tools}")
     return [
         _make_recording(
-            p, i, view, TOOLS[tool], seed, frames, rgb_size, depth_size, n_tools, noise, force_scale, progress
+            p,
+            i,
+            view,
+            TOOLS[tool],
+            seed,
+            frames,
+            rgb_size,
+            depth_size,
+            n_tools,
+            noise,
+            force_scale,
+            rest_fraction,
+            progress,
         )
         for i, view, tool in recording_plan(n_recordings, views)
     ]

@@ -149,9 +149,11 @@ def press_schedule(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Tip height above the undeformed surface (m; negative = indentation) and a slide flag, per frame.
 
-    After ``n_rest`` frames of hovering, repeated events: approach, press (random speed), hold, release (random
-    speed), lift, pause. Press depths are depth_max * Beta(depth_shape): most presses shallow, a few deep. The
-    flag is 1 where the tip slides sideways during an event's hold (half of the events).
+    After ``n_rest`` frames of hovering, repeated events: descend (approach and press in one smooth motion of
+    random speed), hold, ascend (release and lift in one motion), pause. The tip crosses the surface moving, as
+    a surgeon's instrument does, so the kinematics alone do not mark the moment of contact. Press depths are
+    depth_max * Beta(depth_shape): most presses shallow, a few deep. The flag is 1 where the tip slides
+    sideways during an event's hold (half of the events).
     """
     hover = rng.uniform(0.010, 0.022)
     t = n_rest / fps if start is None else start
@@ -161,11 +163,9 @@ def press_schedule(
         d = depth_max * rng.beta(*depth_shape)
         slide = rng.random() < 0.5
         for phase, dur, h in (
-            ("approach", rng.uniform(0.2, 0.4), 0.0),
-            ("press", rng.uniform(0.25, 1.2), -d),
+            ("descend", rng.uniform(0.2, 0.4) + rng.uniform(0.25, 1.2), -d),  # approach + press
             ("hold", rng.uniform(0.1, 1.2), -d),  # relaxation; the tip may slide
-            ("release", rng.uniform(0.25, 1.2), 0.0),
-            ("lift", rng.uniform(0.2, 0.4), hover),
+            ("ascend", rng.uniform(0.25, 1.2) + rng.uniform(0.2, 0.4), hover),  # release + lift
             ("pause", rng.uniform(0.1, 0.8), hover),
         ):
             if phase == "hold" and slide:

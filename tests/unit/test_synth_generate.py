@@ -94,3 +94,34 @@ def test_cli_and_loader(tmp_path: Path, capsys) -> None:
     np.testing.assert_array_equal(gen[1].depth, recs[1].depth)
     with pytest.raises(SystemExit, match="unknown key"):
         main([f"out={out}", "frame=3"])
+
+
+def test_elastic_control_changes_only_the_force_and_rest_fraction_sets_the_rest() -> None:
+    kw = dict(preset="liver", n_recordings=1, frames=150, rgb_size=32, depth_size=24, noise=False)
+    visco = generate_recordings(rest_fraction=0.2, **kw)[0]
+    elastic = generate_recordings(rest_fraction=0.2, elastic=True, **kw)[0]
+    assert visco.meta["rest_frames"] == 30 and not visco.meta["elastic"] and elastic.meta["elastic"]
+    for key in ("rgb", "depth", "state", "t"):
+        assert np.array_equal(getattr(visco, key), getattr(elastic, key)), key
+    press_v = visco.meta["rest_bias"][2] - visco.target
+    press_e = elastic.meta["rest_bias"][2] - elastic.target
+    assert press_e.max() > 1.2 * press_v.max()  # relaxation lowers the liver's force at the same presses
+    with pytest.raises(ValueError, match="rest_fraction"):
+        generate_recordings(rest_fraction=1.0, **kw)
+
+
+def test_state_is_the_tip_in_the_plate_frame() -> None:
+    r = generate_recordings("liver", n_recordings=1, frames=150, rgb_size=32, depth_size=24, noise=False)[0]
+    z = r.state[:, 2]
+    n_rest, thickness = r.meta["rest_frames"], r.meta["thickness"]
+    assert np.all(z[:n_rest] > thickness)  # hovering above the specimen, z up from the plate
+    assert z.min() < thickness - 0.5 * r.meta["max_indentation"]  # pressed into it
+    press = r.meta["rest_bias"][2] - r.target
+    assert np.corrcoef(z, press)[0, 1] < -0.5  # lower tip, larger force
+
+
+def test_force_and_state_do_not_depend_on_the_image_size() -> None:
+    small = generate_recordings("liver", n_recordings=2, frames=60, rgb_size=32, depth_size=24)
+    large = generate_recordings("liver", n_recordings=2, frames=60, rgb_size=96, depth_size=64)
+    for a, b in zip(small, large, strict=True):
+        assert np.array_equal(a.force, b.force) and np.array_equal(a.state, b.state)
