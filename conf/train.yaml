@@ -16,6 +16,9 @@ defaults:
 
 task_name: train
 seed: 0
+# initialises randomly initialised (non-pretrained) encoders; null → seed. A fixed value keeps one backbone
+# across a seed sweep (as pretrained weights would): seeds then vary the head, and the feature cache is shared
+encoder_seed: null
 # staged: frozen encoders run once per frame into a feature cache, then the head trains on it;
 # end_to_end: windows of raw frames go through the encoders at every step (trainable encoders).
 train_mode: staged
@@ -26,6 +29,15 @@ test: true
 
 plugins:
   dirs: []           # extra plugin folders (the cwd's plugins/ and $FORCEVISION_PLUGIN_PATH are always searched)
+
+finetune:            # staged step (a): fine-tune encoders on per-frame force regression (training frames only,
+                     # early stopping on val frames) before their features are cached; keyed by the new weights
+  slots: []          # encoder slots to fine-tune, e.g. [points]; [] → the encoders stay as initialised/loaded
+  epochs: 10
+  lr: 1.0e-4
+  weight_decay: 0.0
+  patience: 3        # epochs without a better val MAE before stopping
+  batch_size: 16
 
 extract:             # staged feature extraction
   batch_size: 8

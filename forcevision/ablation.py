@@ -37,6 +37,8 @@ def collect(sweep_dir: str | Path, split: str = "test") -> list[dict[str, Any]]:
         config = (
             OmegaConf.load(job / "config.yaml") if (job / "config.yaml").exists() else OmegaConf.create({})
         )
+        overrides_path = job / ".hydra" / "overrides.yaml"
+        overrides = [str(o) for o in OmegaConf.load(overrides_path)] if overrides_path.exists() else []
         metrics = json.loads(metrics_path.read_text())
         if split not in metrics:
             continue
@@ -47,6 +49,7 @@ def collect(sweep_dir: str | Path, split: str = "test") -> list[dict[str, Any]]:
                 "temporal": str(choices.get("model/temporal", "")),
                 "seed": config.get("seed"),
                 "split_method": (metrics.get("split") or {}).get("method"),
+                "overrides": overrides,
                 "metrics": metrics[split],
                 "baselines": {k: v.get(split) for k, v in metrics.get("baselines", {}).items()},
                 "curves": job / "curves.csv",
@@ -62,12 +65,32 @@ def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
     return statistics.fmean(vals), (statistics.stdev(vals) if len(vals) > 1 else 0.0)
 
 
+def _variant_axes(records: Sequence[dict[str, Any]]) -> set[str]:
+    """Override keys (other than model and seed) whose value differs between the sweep's jobs."""
+    values: dict[str, set[str]] = {}
+    for rec in records:
+        for o in rec.get("overrides", []):
+            key, _, value = o.partition("=")
+            values.setdefault(key.lstrip("+~"), set()).add(value)
+    present = [{o.partition("=")[0].lstrip("+~") for o in r.get("overrides", [])} for r in records]
+    return {
+        k
+        for k, v in values.items()
+        if k not in ("model", "seed") and (len(v) > 1 or not all(k in p for p in present))
+    }
+
+
 def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Rows of the table: per model (and per baseline) mean and std over seeds of MAE, % of max and r."""
     methods = sorted({str(r.get("split_method")) for r in records})
+    axes = _variant_axes(records)
 
-    def label(name: str, rec: dict[str, Any]) -> str:  # several split protocols in one sweep: one row each
-        return f"{name} [{rec.get('split_method')} split]" if len(methods) > 1 else name
+    def label(name: str, rec: dict[str, Any]) -> str:
+        """One row per model and per value of every other sweep axis (e.g. a data variant, a protocol)."""
+        tags = [o for o in rec.get("overrides", []) if o.split("=", 1)[0].lstrip("+~") in axes]
+        if len(methods) > 1:
+            tags.append(f"{rec.get('split_method')} split")
+        return f"{name} [{', '.join(tags)}]" if tags else name
 
     groups: dict[str, list[dict[str, Any]]] = {}
     for rec in records:
@@ -78,7 +101,8 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 groups.setdefault(label(f"baseline: {name}", rec), []).append(block)
     base = [*MODEL_ORDER, *sorted({r["model"] for r in records} - set(MODEL_ORDER))]
     base += sorted({f"baseline: {n}" for r in records for n in r["baselines"]})
-    order = [label(b, {"split_method": m}) for m in methods for b in base]
+    variants = list(dict.fromkeys(label("", r) for r in records))  # first-seen order of the other axes
+    order = [b + v for v in variants for b in base]
     order = [k for k in order if k in groups] + sorted(k for k in groups if k not in order)
     rows = []
     for name in order:

@@ -18,6 +18,7 @@ from forcevision import discovery
 from forcevision.baselines import median_predictions, nearest_frame_predictions
 from forcevision.config import to_container
 from forcevision.data.features import FeatureCache, extract_features, feature_statistics
+from forcevision.finetune import finetune_encoders, per_frame_targets
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
 from forcevision.metrics import evaluate_arrays
@@ -49,7 +50,8 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)  # same seed → same random init → cache hits
     discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
     model_cfg = to_container(cfg.model)
-    estimator = ForceEstimator(**model_cfg, seed=int(cfg.seed))
+    encoder_seed = cfg.get("encoder_seed")
+    estimator = ForceEstimator(**model_cfg, seed=int(cfg.seed if encoder_seed is None else encoder_seed))
     dm = ForceDataModule(
         to_container(cfg.data),
         estimator.lookbehind,
@@ -73,6 +75,31 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
         pretrained={slot: bool(enc.pretrained_loaded) for slot, enc in estimator.encoders.items()},
         estimator=estimator,
     )
+    module.finetune_summary = {}
+    slots = list((cfg.get("finetune") or {}).get("slots") or [])
+    if slots and cfg.train_mode != "staged":
+        raise ValueError(
+            "finetune.slots: fine-tuning before caching is staged step (a); end_to_end trains "
+            "the encoders anyway, so leave finetune.slots empty"
+        )
+    if slots:
+        ft = cfg.finetune
+        module.finetune_summary = finetune_encoders(
+            estimator.encoders,
+            dm.recordings,
+            per_frame_targets(dm.splits["train"]),
+            per_frame_targets(dm.splits["val"]),
+            dm.points,
+            slots,
+            epochs=int(ft.epochs),
+            lr=float(ft.lr),
+            weight_decay=float(ft.weight_decay),
+            patience=int(ft.patience),
+            batch_size=int(ft.batch_size),
+            num_workers=int(cfg.data.num_workers),
+            accelerator=str(cfg.trainer.accelerator),
+            progress=bool(cfg.trainer.get("enable_progress_bar", True)),
+        )
     if cfg.train_mode == "staged":
         estimator.encoders.requires_grad_(False)
         features = serve_features(estimator, dm, cfg)
@@ -266,6 +293,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     metrics: dict[str, Any] = dict(results)
     metrics["baselines"] = baselines(dm, float(cfg.metrics.bin_width))
     metrics["pretrained"] = dict(module.hparams.pretrained)
+    if module.finetune_summary:
+        metrics["finetune"] = module.finetune_summary
     metrics["max_abs_force"] = dm.max_abs_force
     metrics["split"] = {
         "method": str(cfg.data.split.method),

@@ -6,6 +6,7 @@ defaults:
   - override /data: synthetic_liver
 
 task_name: ablation_liver
+encoder_seed: 0      # one random backbone for every seed (as pretrained weights would be): seeds vary the head
 
 hydra:
   mode: MULTIRUN

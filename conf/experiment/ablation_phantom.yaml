@@ -6,6 +6,7 @@ defaults:
   - override /data: synthetic_phantom
 
 task_name: ablation_phantom
+encoder_seed: 0      # one random backbone for every seed (as pretrained weights would be): seeds vary the head
 
 hydra:
   mode: MULTIRUN

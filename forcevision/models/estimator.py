@@ -64,7 +64,9 @@ class ForceEstimator(nn.Module):
         self.encoder_configs = {slot: dict(cfg) for slot, cfg in encoders.items()}
         self.encoders = nn.ModuleDict(
             {
-                slot: _seeded(seed, slot, lambda c=cfg, s=slot: ENCODERS.build(c, config_key=f"model.encoders.{s}"))
+                slot: _seeded(
+                    seed, slot, lambda c=cfg, s=slot: ENCODERS.build(c, config_key=f"model.encoders.{s}")
+                )
                 for slot, cfg in encoders.items()
             }
         )

@@ -46,3 +46,27 @@ def test_two_split_protocols_in_one_sweep_get_their_own_rows():
         "rpctcn [random split]",
         "baseline: median [random split]",
     ]
+
+
+def test_other_sweep_axes_get_their_own_rows_and_constant_overrides_do_not():
+    def rec(model: str, elastic: str, mae: float) -> dict:
+        overrides = [f"model={model}", f"data.synthetic.elastic={elastic}", "seed=0", "trainer.max_epochs=3"]
+        return {**_rec(model, 0, mae), "overrides": overrides}
+
+    records = [
+        rec("state_tcn", "false", 1.0),
+        rec("single_frame_state", "false", 2.0),
+        rec("state_tcn", "true", 3.0),
+        rec("single_frame_state", "true", 3.0),
+    ]
+    rows = {r["model"]: r for r in summarise(records)}
+    assert list(rows) == [
+        "single_frame_state [data.synthetic.elastic=false]",
+        "state_tcn [data.synthetic.elastic=false]",
+        "baseline: median [data.synthetic.elastic=false]",
+        "single_frame_state [data.synthetic.elastic=true]",
+        "state_tcn [data.synthetic.elastic=true]",
+        "baseline: median [data.synthetic.elastic=true]",
+    ]
+    assert rows["state_tcn [data.synthetic.elastic=true]"]["mae"] == 3.0
+    assert rows["baseline: median [data.synthetic.elastic=false]"]["runs"] == 2

@@ -189,3 +189,23 @@ def test_depth_cnn_invalid_is_not_near() -> None:
     with torch.no_grad():
         assert not torch.allclose(enc(d), enc(holes))
         assert torch.isfinite(enc(torch.zeros(2, 1, 32, 32))).all()  # an all-invalid frame
+
+
+def test_state_encoder_passes_fields_through_or_maps_them() -> None:
+    from forcevision.models.encoders.state import StateEncoder
+
+    x = torch.arange(12, dtype=torch.float32).view(2, 6)
+    plain = StateEncoder(fields=[2, 0])
+    assert plain.out_dim == 2 and torch.equal(plain(x), x[:, [2, 0]])
+    mlp = StateEncoder(fields=[0, 1, 2], hidden=[8, 4])
+    out = mlp(x)
+    assert mlp.out_dim == 4 and out.shape == (2, 4) and (out >= 0).all()
+
+
+def test_state_encoder_errors_name_the_problem() -> None:
+    from forcevision.models.encoders.state import StateEncoder
+
+    with pytest.raises(ValueError, match="state: 'fields'"):
+        StateEncoder(fields=[])
+    with pytest.raises(ValueError, match=r"S > 7"):
+        StateEncoder(fields=[7])(torch.zeros(3, 6))
