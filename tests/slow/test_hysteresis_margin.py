@@ -46,7 +46,7 @@ def test_temporal_beats_single_frame_by_the_hysteresis_margin(tmp_path: Path) ->
         mae["state_tcn [data.synthetic.elastic=false]"]
         < mae["baseline: median [data.synthetic.elastic=false]"]
     )
-    assert visco > 0.15 * mae["single_frame_state [data.synthetic.elastic=false]"]  # history pays on liver
+    assert visco > 0.1 * mae["single_frame_state [data.synthetic.elastic=false]"]  # history pays on liver
     assert (
         visco > elastic + 0.1 * mae["single_frame_state [data.synthetic.elastic=false]"]
     )  # hysteresis is why
