@@ -88,7 +88,7 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     def label(name: str, rec: dict[str, Any]) -> str:
         """One row per model and per value of every other sweep axis (e.g. a data variant, a protocol)."""
         tags = [o for o in rec.get("overrides", []) if o.split("=", 1)[0].lstrip("+~") in axes]
-        if len(methods) > 1:
+        if len(methods) > 1 and not any(t.startswith("data.split.method=") for t in tags):
             tags.append(f"{rec.get('split_method')} split")
         return f"{name} [{', '.join(tags)}]" if tags else name
 

@@ -70,3 +70,14 @@ def test_other_sweep_axes_get_their_own_rows_and_constant_overrides_do_not():
     ]
     assert rows["state_tcn [data.synthetic.elastic=true]"]["mae"] == 3.0
     assert rows["baseline: median [data.synthetic.elastic=false]"]["runs"] == 2
+
+
+def test_a_split_protocol_axis_is_named_once():
+    records = [
+        {**_rec("rpctcn", 0, 1.0), "split_method": m, "overrides": ["model=rpctcn", f"data.split.method={m}"]}
+        for m in ("blocked", "random")
+    ]
+    assert [r["model"] for r in summarise(records)][::2] == [
+        "rpctcn [data.split.method=blocked]",
+        "rpctcn [data.split.method=random]",
+    ]
