@@ -2,8 +2,9 @@
 # Does history pay, and is it the tissue's hysteresis that makes it pay? One multirun on the synthetic phantom
 # benchmark: a single-frame and a temporal head on the same input (the tool-tip position from the robot
 # state), each on the benchmark and on its elastic control (data.synthetic.elastic=true: the same scenes
-# and presses with relaxation off). results.md rows: model [data.synthetic.elastic=...]. Add image models
-# with model=single_frame_rgb,rgb_tcn,... on the command line.
+# and presses with relaxation off). results.md rows: model [data.synthetic.elastic=...]. To add image models
+# (model=single_frame_rgb,rgb_tcn,...) give the paper's image sizes back: data.synthetic.rgb_size=224
+# data.synthetic.depth_size=151 (the small sizes below are for the state models, which read no image).
 #   python -m forcevision experiment=hysteresis_phantom
 defaults:
   - override /data: synthetic_phantom
