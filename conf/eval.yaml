@@ -11,7 +11,7 @@ ckpt_path: ???
 accelerator: auto
 extract:
   batch_size: 8
-  precision: "32"
+  precision: null    # null → the precision the checkpoint was trained with (its features)
   device: auto
   num_workers: 0
   cache: false

@@ -23,6 +23,10 @@ encoder_seed: null
 # end_to_end: windows of raw frames go through the encoders at every step (trainable encoders).
 train_mode: staged
 loss: mse            # mse | l1 | huber
+# keeps large presses from being traded away: none | magnitude (w = 1 + |F| / loss_weight_scale)
+# | inverse_bin (w ∝ 1 / training count of the |F| bin, bins of metrics.bin_width, mean 1, capped at 10)
+loss_weighting: none
+loss_weight_scale: 20.0   # newtons, for loss_weighting=magnitude
 normalise_target: true
 # evaluate the best checkpoint on val and test after fitting
 test: true
@@ -41,7 +45,9 @@ finetune:            # staged step (a): fine-tune encoders on per-frame force re
 
 extract:             # staged feature extraction
   batch_size: 8
-  precision: bf16    # 32 | bf16 (autocast; frozen features only)
+  precision: "32"   # 32 | bf16 (autocast). bf16 resolves ~0.4 % and quantises random PointNet features
+                     # (their across-frame spread is ~0.2 %), so it is an opt-in for pretrained image encoders;
+                     # the checkpoint records it and forcevision.eval / inference reuse it
   device: auto       # auto | cpu | cuda
   num_workers: 0
   cache: true        # keep per-frame features in paths.cache_dir, keyed by encoder config + weights hash

@@ -14,6 +14,7 @@ import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
 from forcevision.config import to_container
+from forcevision.data.features import canonical_precision
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
 from forcevision.outputs import atomic_write_text
@@ -45,7 +46,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     data_cfg["points"] = dict(module.hparams.points or data_cfg.get("points") or {})  # as in training
     dm = ForceDataModule(data_cfg, est.lookbehind, est.lookahead, est.input_keys)
     dm.setup()
-    serve_features(est, dm, cfg, dm.eval_splits)
+    precision = cfg.extract.get("precision") or module.hparams.get("extract_precision", "32")
+    serve_features(est, dm, cfg, dm.eval_splits, precision=str(precision))
     bin_width = float(cfg.metrics.bin_width or module.hparams.bin_width)
     module.max_abs_force = dm.max_abs_force  # percent-of-max of the evaluated data
     module.hparams["bin_width"] = bin_width
@@ -65,6 +67,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     metrics["pretrained"] = dict(module.hparams.pretrained or {})
     metrics["max_abs_force"] = dm.max_abs_force
     metrics["checkpoint"] = str(Path(cfg.ckpt_path).resolve())
+    metrics["extract_precision"] = canonical_precision(precision)
     metrics["model"] = to_container(module.hparams.model)
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
     write_outputs(out_dir, metrics, rows, **write_figures(out_dir, metrics, rows))

@@ -52,27 +52,65 @@ def correlation(rows: Sequence[Mapping[str, Any]], split: str = "test", r: float
     return fig
 
 
+def _bin_label(lo: float | None, hi: float | None) -> str:
+    return f"{'−∞' if lo is None else format(lo, 'g')}–{'∞' if hi is None else format(hi, 'g')}"
+
+
 def per_bin_error(per_bin: Sequence[Mapping[str, Any]], title: str = "") -> Figure:
-    """MAE and std of the absolute error per |force| bin (Fig. 6)."""
+    """MAE ± std of the absolute error per |force| bin (Fig. 6), beside the signed bias per bin.
+
+    ``per_bin`` is a ``metrics.json`` ``per_bin`` list; empty bins are skipped. When the entries carry
+    ``bias`` (mean prediction − reference, N), a second bar per bin shows it around a zero line,
+    annotated with ``relative_bias`` as a percentage (signed error along the force direction ÷ the
+    bin's mean |force|; negative = the model under-reaches that bin's forces) and ``mean_abs_force``. Entries
+    without ``bias`` (older metrics files) give the MAE bars alone. ``n`` is written under each bin.
+    """
     bins = [b for b in per_bin if b.get("n")]
-    labels = [
-        f"{b['lo'] if b['lo'] is not None else '−∞':g}–{b['hi'] if b['hi'] is not None else '∞'}"
-        for b in bins
-    ]
-    fig, ax = plt.subplots(figsize=(6, 3))
-    ax.bar(labels, [b["mae"] for b in bins], yerr=[b["std"] for b in bins], capsize=3)
-    for i, b in enumerate(bins):
-        ax.annotate(
-            f"n={b['n']}",
-            (i, 0),
-            ha="center",
-            va="bottom",
-            fontsize=7,
-            xytext=(0, 2),
-            textcoords="offset points",
-        )
+    labels = [f"{_bin_label(b.get('lo'), b.get('hi'))}\nn={b['n']}" for b in bins]
+    show_bias = bool(bins) and all(b.get("bias") is not None for b in bins)
+    x = np.arange(len(bins), dtype=float)
+    width = 0.4 if show_bias else 0.8
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(bins) + 1.5), 3.4 if show_bias else 3.0))
+    mae = [b["mae"] if b.get("mae") is not None else np.nan for b in bins]
+    std = [b["std"] if b.get("std") is not None else 0.0 for b in bins]
+    ax.bar(
+        x - width / 2 if show_bias else x,
+        mae,
+        width=width,
+        yerr=std,
+        capsize=3,
+        color="tab:blue",
+        label="MAE ± std",
+    )
+    if show_bias:
+        bias = [float(b["bias"]) for b in bins]
+        ax.bar(x + width / 2, bias, width=width, color="tab:red", alpha=0.85, label="bias (pred − ref)")
+        ax.axhline(0.0, color="k", lw=0.8)
+        for i, b in enumerate(bins):
+            rel, mean_abs = b.get("relative_bias"), b.get("mean_abs_force")
+            parts = [
+                f"rel {rel:+.0%}" if rel is not None else None,
+                f"mean |F| {mean_abs:.3g} N" if mean_abs is not None else None,
+            ]
+            text = "\n".join(p for p in parts if p)
+            if not text:
+                continue
+            up = bias[i] >= 0
+            ax.annotate(
+                text,
+                (x[i] + width / 2, bias[i]),
+                ha="center",
+                va="bottom" if up else "top",
+                fontsize=6,
+                xytext=(0, 2 if up else -2),
+                textcoords="offset points",
+            )
+        ax.legend(fontsize=7, loc="upper left")
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(lo - 0.12 * (hi - lo), hi + 0.18 * (hi - lo))  # room for the annotations
+    ax.set_xticks(x, labels)
     ax.set_xlabel("|reference force| bin (N)")
-    ax.set_ylabel("MAE ± std (N)")
+    ax.set_ylabel("MAE ± std, bias (N)" if show_bias else "MAE ± std (N)")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return fig

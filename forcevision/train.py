@@ -17,11 +17,11 @@ from omegaconf import DictConfig, OmegaConf
 from forcevision import discovery
 from forcevision.baselines import median_predictions, nearest_frame_predictions
 from forcevision.config import to_container
-from forcevision.data.features import FeatureCache, extract_features, feature_statistics
+from forcevision.data.features import FeatureCache, canonical_precision, extract_features, feature_statistics
 from forcevision.finetune import finetune_encoders, per_frame_targets
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
-from forcevision.metrics import evaluate_arrays
+from forcevision.metrics import evaluate_arrays, inverse_bin_weights
 from forcevision.models.estimator import ForceEstimator
 from forcevision.outputs import atomic_write_text, write_metrics, write_predictions
 
@@ -65,6 +65,13 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
         model=model_cfg,
         optim=to_container(cfg.optim),
         loss=cfg.loss,
+        loss_weighting=str(cfg.get("loss_weighting", "none")),
+        loss_weight_scale=float(cfg.get("loss_weight_scale", 20.0)),
+        bin_weights=(
+            inverse_bin_weights(train_forces, float(cfg.metrics.bin_width))
+            if cfg.get("loss_weighting") == "inverse_bin"
+            else None
+        ),
         target_mean=float(train_forces.mean()) if cfg.normalise_target else 0.0,
         target_std=float(train_forces.std()) if cfg.normalise_target else 1.0,
         max_abs_force=dm.max_abs_force,
@@ -73,6 +80,7 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
         points=to_container(cfg.data.points),
         plugins=discovery.loaded_plugins(),
         pretrained={slot: bool(enc.pretrained_loaded) for slot, enc in estimator.encoders.items()},
+        extract_precision=canonical_precision(cfg.extract.precision),
         estimator=estimator,
     )
     module.finetune_summary = {}
@@ -103,16 +111,51 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
     if cfg.train_mode == "staged":
         estimator.encoders.requires_grad_(False)
         features = serve_features(estimator, dm, cfg)
-        for slot, (mean, std) in feature_statistics(features, dm.training_frames()).items():
-            estimator.standardisers[slot].set_statistics(mean, std)
+        statistics = feature_statistics(features, dm.training_frames())
+    else:  # end_to_end: the initial encoders' statistics over (a sample of) the training frames
+        sample = spread_sample(dm.training_frames(), END_TO_END_STATISTICS_FRAMES)
+        features = extract_features(
+            estimator,
+            dm.recordings,
+            sample,
+            dm.points,
+            batch_size=int(cfg.extract.batch_size),
+            device=str(cfg.extract.device),
+            precision="32",
+            progress=False,
+        )
+        statistics = feature_statistics(features, sample)
+    for slot, (mean, std) in statistics.items():
+        estimator.standardisers[slot].set_statistics(mean, std)
     return module, dm
 
 
+#: end_to_end: training frames encoded once (evenly spread) for the standardisers' initial statistics
+END_TO_END_STATISTICS_FRAMES = 512
+
+
+def spread_sample(frames: dict[int, np.ndarray], at_most: int) -> dict[int, np.ndarray]:
+    """At most ``at_most`` of the given frames in all, evenly spread over each recording's frames."""
+    total = sum(len(v) for v in frames.values())
+    if total <= at_most:
+        return frames
+    out = {}
+    for rec, idx in frames.items():
+        k = max(1, round(len(idx) * at_most / total))
+        out[rec] = idx[np.linspace(0, len(idx) - 1, k).round().astype(np.int64)]
+    return out
+
+
 def serve_features(
-    estimator: ForceEstimator, dm: ForceDataModule, cfg: DictConfig, splits: tuple[str, ...] | None = None
+    estimator: ForceEstimator,
+    dm: ForceDataModule,
+    cfg: DictConfig,
+    splits: tuple[str, ...] | None = None,
+    precision: str | None = None,
 ) -> list[dict[str, np.ndarray]]:
-    """Encode (or read from the cache) every frame the splits' windows need, as ``cfg.extract`` says,
-    and make the data module serve those features instead of raw frames."""
+    """Encode (or read from the cache) every frame the splits' windows need, as ``cfg.extract`` says
+    (``precision`` overrides ``cfg.extract.precision``: evaluation passes the checkpoint's), and make
+    the data module serve those features instead of raw frames."""
     features = extract_features(
         estimator,
         dm.recordings,
@@ -120,7 +163,7 @@ def serve_features(
         dm.points,
         batch_size=int(cfg.extract.batch_size),
         device=str(cfg.extract.device),
-        precision=str(cfg.extract.precision),
+        precision=canonical_precision(cfg.extract.precision if precision is None else precision),
         num_workers=int(cfg.extract.num_workers),
         cache=FeatureCache(cfg.paths.cache_dir) if cfg.extract.cache else None,
     )
@@ -301,6 +344,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         **{s: int(sum(len(i) for _, i in dm.splits[s])) for s in ("train", "val", "test")},
     }
     metrics["train_mode"] = str(cfg.train_mode)
+    metrics["extract_precision"] = str(module.hparams.extract_precision)
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
     figures = write_figures(out_dir, metrics, rows, list(trainer.loggers))
     write_outputs(out_dir, metrics, rows, **({"checkpoint": Path(best)} if best else {}), **figures)

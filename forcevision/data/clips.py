@@ -69,7 +69,8 @@ class ClipDataset(Dataset):
 
 
 def collate_clips(items: list[dict[str, Any]]) -> dict[str, Any]:
-    """Pad clips to the longest (repeating each clip's last frame) and mark the real centres in ``valid``."""
+    """Pad clips to the longest (repeating each clip's last frame); mark the real centres in ``valid`` and
+    the real frames in ``frame_valid`` (the estimator encodes only those)."""
     n_centres = max(len(it["force"]) for it in items)
     batch: dict[str, Any] = {"valid": torch.zeros(len(items), n_centres, dtype=torch.bool)}
     for key in ("force", "frame", "t"):
@@ -81,6 +82,9 @@ def collate_clips(items: list[dict[str, Any]]) -> dict[str, Any]:
             batch[key][b, :c] = it[key]
     batch["recording"] = torch.tensor([it["recording"] for it in items])
     modal = [k for k in items[0] if k not in {"force", "frame", "t", "recording"}]
+    if modal:  # real (not padding) frames of each clip: encoders see only these
+        lengths = [it[modal[0]].shape[0] for it in items]
+        batch["frame_valid"] = torch.arange(max(lengths))[None] < torch.tensor(lengths)[:, None]
     for key in modal:
         length = max(it[key].shape[0] for it in items)
         padded = []

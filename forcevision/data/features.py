@@ -20,9 +20,25 @@ import torch
 from torch.utils.data import DataLoader
 
 from forcevision.data.datasets import FrameDataset
+from forcevision.data.deformation import rest_fingerprint
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Recording
 from forcevision.models.estimator import ForceEstimator
+
+PRECISIONS = ("32", "bf16")
+
+
+def canonical_precision(precision: object) -> str:
+    """``32 | "32" | "32-true" | fp32`` → ``"32"``; ``bf16 | bf16-mixed`` → ``"bf16"``; else a clear error.
+
+    Precision is part of a feature: the cache key, the checkpoint and evaluation all use this form.
+    """
+    text = str(precision).strip().lower()
+    if text in {"32", "32-true", "fp32", "float32"}:
+        return "32"
+    if text in {"bf16", "bf16-mixed", "bfloat16"}:
+        return "bf16"
+    raise ValueError(f"extract.precision: unknown precision {precision!r}; valid: {', '.join(PRECISIONS)}")
 
 
 def resolve_device(device: str) -> torch.device:
@@ -86,7 +102,7 @@ class FeatureCache:
         spec = {
             "config": config,
             "weights": weights_fingerprint(encoder),
-            "precision": "bf16" if str(precision) in {"bf16", "bf16-mixed"} else "32",
+            "precision": canonical_precision(precision),
             "points": asdict(points) if getattr(encoder, "input_key", "") == "points" else None,
         }
         name = str(config.get("name", "encoder"))
@@ -94,9 +110,10 @@ class FeatureCache:
             f"{name}-{hashlib.blake2b(json.dumps(spec, sort_keys=True).encode(), digest_size=10).hexdigest()}"
         )
 
-    def path(self, key: str, recording: Recording) -> Path:
-        """Where one recording's features for one encoder key live."""
-        return self.root / key / f"{recording_fingerprint(recording)}.npy"
+    def path(self, key: str, recording: Recording, input_key: str = "") -> Path:
+        """Where one recording's features for one encoder key live (deformation: also per rest depth)."""
+        rest = rest_fingerprint(recording) if input_key == "deformation" else ""
+        return self.root / key / f"{recording_fingerprint(recording)}{'-' + rest if rest else ''}.npy"
 
     def load(self, path: Path, n_frames: int, dim: int) -> np.ndarray | None:
         """The cached array, or None when absent or of another shape (then it is recomputed)."""
@@ -141,7 +158,7 @@ def _encode(
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers)
     autocast = (
         torch.autocast(device_type=dev.type, dtype=torch.bfloat16)
-        if str(precision) in {"bf16", "bf16-mixed"}
+        if canonical_precision(precision) == "bf16"
         else contextlib.nullcontext()
     )
     iterator = loader
@@ -189,7 +206,7 @@ def extract_features(
         for rec in frames:
             cached = None
             if cache is not None:
-                paths[rec] = cache.path(key, recordings[rec])
+                paths[rec] = cache.path(key, recordings[rec], str(getattr(enc, "input_key", "")))
                 cached = cache.load(paths[rec], len(recordings[rec]), dim)
             full[rec] = (
                 cached if cached is not None else np.full((len(recordings[rec]), dim), np.nan, np.float32)

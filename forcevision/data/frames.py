@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from forcevision.data.deformation import deformation_inputs
 from forcevision.data.geometry import depth_frames_to_points
 from forcevision.data.recording import Recording
 
@@ -39,8 +40,8 @@ def frame_inputs(
 ) -> dict[str, np.ndarray]:
     """Model inputs of ``frames`` of one recording for the modalities in ``keys``.
 
-    rgb → uint8 [n, 3, H, W]; depth → float32 [n, 1, h, w] metres; points → float32 [n, P, 3];
-    state → float32 [n, S].
+    rgb → uint8 [n, 3, H, W]; depth → float32 [n, 1, h, w] metres; deformation → float32 [n, 2, h, w]
+    (depth − rest depth in metres, validity); points → float32 [n, P, 3]; state → float32 [n, S].
     """
     frames = np.asarray(frames, dtype=np.int64)
     out: dict[str, np.ndarray] = {}
@@ -58,6 +59,8 @@ def frame_inputs(
                 sampling=points.sampling,
                 centring=points.centring,
             ).astype(np.float32)
+        elif key == "deformation":
+            out["deformation"] = deformation_inputs(recording, frames)
         elif key == "state":
             if recording.state is None:
                 raise ValueError(

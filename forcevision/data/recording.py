@@ -39,6 +39,8 @@ class Recording:
     force_axis: int = 2
     state: np.ndarray | None = None
     meta: dict[str, Any] = field(default_factory=dict)
+    #: rest-state depth [h, w] in depth units (0 = invalid), fitted without labels (data/deformation.py)
+    rest_depth: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.force)

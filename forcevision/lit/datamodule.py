@@ -11,6 +11,7 @@ from torch.utils.data import DataLoader
 
 from forcevision.data.clips import ClipDataset, collate_clips
 from forcevision.data.datasets import WindowDataset, collate_windows
+from forcevision.data.deformation import fit_rest_depths
 from forcevision.data.frames import PointCloudSpec, needed_frames
 from forcevision.data.loading import load_recordings
 from forcevision.data.recording import Recording
@@ -80,6 +81,7 @@ class ForceDataModule(L.LightningDataModule):
                 for i, r in enumerate(self.recordings)
             ]
             self.splits = {"train": [], "val": [], "test": [], "all": every}
+            self._fit_rest_depths()
             return
         split = dict(self.cfg.get("split") or {})
         unknown = sorted(set(split) - set(SPLIT_KEYS))
@@ -97,6 +99,13 @@ class ForceDataModule(L.LightningDataModule):
             gap=None if gap is None else int(gap),
             **{k: split.get(k) for k in SPLIT_KEYS[4:]},
         )
+        self._fit_rest_depths()
+
+    def _fit_rest_depths(self) -> None:
+        """Deformation inputs: each recording's rest depth from its training frames (no labels read)."""
+        self.rest_sources: dict[str, str] = {}
+        if "deformation" in self.keys:
+            self.rest_sources = fit_rest_depths(self.recordings, self.training_frames())
 
     def targets(self, split: str) -> np.ndarray:
         """Reference forces (N) of a split's target frames, in dataset order."""

@@ -6,22 +6,73 @@ Its hyper-parameters are plain component configs plus data statistics, so
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import lightning as L
 import torch
 from torch import Tensor, nn
 
-from forcevision.metrics import ForceMetrics, summarise
+from forcevision.metrics import ForceMetrics, inverse_bin_weights, summarise
 from forcevision.models.estimator import ForceEstimator
 
+__all__ = [
+    "EVAL_SPLITS",
+    "LOSSES",
+    "LOSS_WEIGHTINGS",
+    "ForceLitModule",
+    "inverse_bin_weights",
+    "sample_weights",
+]
+
 LOSSES = {"mse": nn.MSELoss, "l1": nn.L1Loss, "huber": nn.HuberLoss}
+#: values of ``ForceLitModule(loss_weighting=...)``
+LOSS_WEIGHTINGS = ("none", "magnitude", "inverse_bin")
 EVAL_SPLITS = ("val", "test")
 
 
+def sample_weights(
+    force: Tensor,
+    weighting: str,
+    scale: float = 20.0,
+    bin_width: float = 20.0,
+    bin_weights: Tensor | Sequence[float] | None = None,
+) -> Tensor:
+    """Per-sample loss weights from the reference force in newtons (any shape; same shape out).
+
+    ``none``: ones; ``magnitude``: ``1 + |F| / scale``; ``inverse_bin``: ``bin_weights[i]`` for the
+    ``|F|`` bin ``i = floor(|F| / bin_width)``, the last bin open-ended (see
+    :func:`forcevision.metrics.inverse_bin_weights`).
+    """
+    magnitude = force.detach().abs().float()
+    if weighting == "none":
+        return torch.ones_like(magnitude)
+    if weighting == "magnitude":
+        return 1.0 + magnitude / float(scale)
+    if weighting == "inverse_bin":
+        if bin_weights is None:
+            raise ValueError("loss_weighting='inverse_bin' needs bin_weights")
+        table = torch.as_tensor(bin_weights, dtype=magnitude.dtype, device=magnitude.device)
+        idx = torch.floor(magnitude / float(bin_width)).long().clamp(0, table.numel() - 1)
+        return table[idx]
+    raise ValueError(f"loss_weighting: unknown value '{weighting}'; valid: {', '.join(LOSS_WEIGHTINGS)}")
+
+
 class ForceLitModule(L.LightningModule):
-    """Fits the estimator on normalised force; reports metrics in newtons per split."""
+    """Fits the estimator on normalised force; reports metrics in newtons per split.
+
+    ``loss_weighting`` weights each training sample's loss (``sum(w·loss) / sum(w)`` per batch) so
+    that large presses are not traded away for many small-force frames: ``none`` (default),
+    ``magnitude`` (``w = 1 + |F| / loss_weight_scale``, ``loss_weight_scale`` in newtons) or
+    ``inverse_bin`` (``w = bin_weights[floor(|F| / bin_width)]``, last bin open-ended; compute
+    ``bin_weights`` from the training targets with :func:`forcevision.metrics.inverse_bin_weights`).
+    Weights use the reference force in newtons and apply to every loss in ``LOSSES``. Validation and
+    test losses and metrics are unweighted.
+
+    ``extract_precision`` is only recorded (the staged feature extraction's precision, ``"32"`` or
+    ``"bf16"``), so that evaluation from the checkpoint extracts features the same way.
+    """
 
     def __init__(
         self,
@@ -37,13 +88,43 @@ class ForceLitModule(L.LightningModule):
         plugins: Mapping[str, str] | None = None,
         pretrained: Mapping[str, bool] | None = None,
         estimator: ForceEstimator | None = None,
+        loss_weighting: str = "none",
+        loss_weight_scale: float = 20.0,
+        bin_weights: Sequence[float] | None = None,
+        extract_precision: str = "32",
     ) -> None:
         super().__init__()
+        if bin_weights is not None:
+            bin_weights = [float(w) for w in bin_weights]
         self.save_hyperparameters(ignore=["estimator"])
         if loss not in LOSSES:
             raise ValueError(f"loss: unknown loss '{loss}'; valid: {', '.join(LOSSES)}")
+        if loss_weighting not in LOSS_WEIGHTINGS:
+            raise ValueError(
+                f"loss_weighting: unknown value '{loss_weighting}'; valid: {', '.join(LOSS_WEIGHTINGS)}"
+            )
+        scale = float(loss_weight_scale)
+        if loss_weighting == "magnitude" and (not math.isfinite(scale) or scale <= 0):
+            raise ValueError(
+                f"loss_weight_scale must be a positive number of newtons, got {loss_weight_scale!r}"
+            )
+        if loss_weighting == "inverse_bin":
+            if not bin_weights:
+                raise ValueError(
+                    "loss_weighting='inverse_bin' needs bin_weights (one weight per |force| bin of "
+                    "width bin_width from 0; compute them with "
+                    "forcevision.metrics.inverse_bin_weights(train_forces, bin_width))"
+                )
+            if any(not math.isfinite(w) or w <= 0 for w in bin_weights):
+                raise ValueError(f"bin_weights must be positive finite numbers, got {bin_weights}")
         self.estimator = estimator if estimator is not None else ForceEstimator(**model)
         self.loss_fn = LOSSES[loss]()
+        self.sample_loss_fn = LOSSES[loss](reduction="none")
+        self.loss_weighting = loss_weighting
+        self.loss_weight_scale = scale
+        self.register_buffer(
+            "bin_weights", torch.tensor(bin_weights or [], dtype=torch.float32), persistent=False
+        )
         self.register_buffer("target_mean", torch.tensor(float(target_mean)))
         self.register_buffer("target_std", torch.tensor(max(float(target_std), 1e-6)))
         self.train_metrics = ForceMetrics(max_abs_force=max_abs_force, bin_width=bin_width)
@@ -75,15 +156,33 @@ class ForceLitModule(L.LightningModule):
         """Force in newtons for each window in the batch (for each real centre of clip batches)."""
         return self._normalised(batch)[0] * self.target_std + self.target_mean
 
-    def _normalised_loss(self, batch: Mapping[str, Any]) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
+    def _normalised_loss(
+        self, batch: Mapping[str, Any], weighted: bool = False
+    ) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
+        """Loss on normalised force (weighted per ``loss_weighting`` when ``weighted``), forces in N."""
         pred_n, info = self._normalised(batch)
-        target_n = (info["force"].float() - self.target_mean) / self.target_std
-        loss = self.loss_fn(pred_n, target_n) + 1e-3 * self.estimator.extra_loss()
+        force = info["force"].float()
+        target_n = (force - self.target_mean) / self.target_std
+        if weighted and self.loss_weighting != "none":
+            if pred_n.shape != target_n.shape and pred_n.numel() == target_n.numel():
+                pred_n = pred_n.reshape(target_n.shape)
+            per_sample = self.sample_loss_fn(pred_n, target_n)
+            w = sample_weights(
+                force,
+                self.loss_weighting,
+                scale=self.loss_weight_scale,
+                bin_width=float(self.hparams.bin_width),
+                bin_weights=self.bin_weights,
+            ).to(per_sample.dtype)
+            data_loss = (w * per_sample).sum() / w.sum().clamp(min=torch.finfo(w.dtype).tiny)
+        else:
+            data_loss = self.loss_fn(pred_n, target_n)
+        loss = data_loss + 1e-3 * self.estimator.extra_loss()
         return loss, pred_n * self.target_std + self.target_mean, info
 
     # -- loops --------------------------------------------------------------------------------
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
-        loss, pred, info = self._normalised_loss(batch)
+        loss, pred, info = self._normalised_loss(batch, weighted=True)
         self.train_metrics.update(pred.detach(), info["force"].float())
         self.log("train/loss", loss, prog_bar=True, batch_size=len(pred), on_step=False, on_epoch=True)
         return loss

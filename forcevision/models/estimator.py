@@ -127,23 +127,49 @@ class ForceEstimator(nn.Module):
         normed = {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
         return self.temporal(self.fusion(normed))
 
+    def encode_real_frames(self, batch: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """Encode clips ``[B, L, ...]``, passing only real frames (``batch["frame_valid"]``) through the encoders.
+
+        Padding frames (repeats that make clips of one batch equally long) never reach an encoder, so they
+        never enter its BatchNorm statistics; their features are zeros, and no real centre's window reads them.
+        """
+        real = batch.get("frame_valid")
+        if real is None:
+            return self.encode(batch)
+        flat_real = real.reshape(-1)
+        out = {}
+        for slot, enc in self.encoders.items():
+            x = batch[enc.input_key]
+            b, t = x.shape[:2]
+            feats = enc(x.reshape(b * t, *x.shape[2:])[flat_real])
+            full = feats.new_zeros(b * t, feats.shape[-1])
+            full[flat_real] = feats
+            out[slot] = full.reshape(b, t, -1)
+        return out
+
     def forward_clip(self, batch: Mapping[str, Tensor]) -> Tensor:
         """Clips of raw frames ``[B, L, ...]`` → force of every centre ``[B, L − receptive_field + 1]``.
 
         Each frame is encoded once; the head's ``forward_clip`` (or, for heads without one, the head on
         every window of the clip) predicts all centres.
         """
-        features = self.encode(batch)
+        features = self.encode_real_frames(batch)
         fused = self.fusion(
             {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
         )
         clip = getattr(self.temporal, "forward_clip", None)
-        if callable(clip):
+        if callable(clip) and "valid" not in batch:
             return clip(fused)
         b, length, d = fused.shape
         w = int(self.temporal.receptive_field)
-        windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2).reshape(-1, w, d)
-        return self.temporal(windows).reshape(b, length - w + 1)
+        windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2).reshape(b, length - w + 1, w, d)
+        if "valid" not in batch:
+            return self.temporal(windows.reshape(-1, w, d)).reshape(b, length - w + 1)
+        # only the real centres' windows reach the head, so padding never enters its BatchNorm statistics
+        valid = batch["valid"]
+        out = fused.new_zeros(valid.shape)
+        out[valid] = self.temporal(windows[valid]).to(out.dtype)
+        return out
 
     def forward(self, batch: Mapping[str, Tensor]) -> Tensor:
         """Raw frames (or cached ``features``) → normalised force per window."""

@@ -14,7 +14,6 @@ TRAIN = [
     "debug=fast",
     "trainer.fast_dev_run=false",
     "trainer.max_epochs=2",
-    "extract.precision=32",
     "logger=none",
 ]
 
@@ -91,3 +90,38 @@ def test_training_run_writes_figures_and_learning_curves(tmp_path):
     lines = (tmp_path / "train" / "curves.csv").read_text().splitlines()
     assert lines[0] == "epoch,train_mae,val_mae,test_mae" and len(lines) == 1 + 2  # two epochs
     assert all(float(x) >= 0 for x in lines[1].split(",")[1:])
+
+
+def test_checkpoint_carries_the_extraction_precision_and_eval_reuses_it(tmp_path):
+    """bf16 features in training → bf16 features in evaluation (with eval's default precision: null)."""
+    import torch
+
+    from forcevision import eval as fv_eval
+    from forcevision.train import run
+
+    cache = f"paths.cache_dir={tmp_path / 'cache'}"
+    trained = run(compose_train([*TRAIN, "extract.precision=bf16", cache], tmp_path / "train"))
+    ckpt = tmp_path / "train" / "checkpoints" / "best.ckpt"
+    assert torch.load(ckpt, weights_only=False)["hyper_parameters"]["extract_precision"] == "bf16"
+    assert trained["extract_precision"] == "bf16"
+    same = fv_eval.run(
+        compose_train(
+            [
+                f"ckpt_path={ckpt}",
+                "data.synthetic.n_recordings=1",
+                "data.synthetic.frames=64",
+                "++data.synthetic.rgb_size=64",
+                "++data.synthetic.depth_size=48",
+                "extract.cache=false",
+            ],
+            tmp_path / "eval_same",
+            config_name="eval",
+        )
+    )
+    assert same["extract_precision"] == "bf16"
+    assert same["test"]["mae"] == pytest.approx(trained["test"]["mae"], rel=1e-4)
+
+
+def test_default_extraction_precision_is_full(tmp_path):
+    assert str(compose_train([], tmp_path).extract.precision) == "32"
+    assert compose_train(["ckpt_path=x"], tmp_path, config_name="eval").extract.precision is None

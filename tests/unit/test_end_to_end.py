@@ -30,7 +30,7 @@ def _predictions(module, loader) -> dict[tuple[int, int], float]:
 
 def test_staged_and_end_to_end_predict_the_same(compose):
     cfg = compose(
-        ["experiment=rpctcn_liver", "debug=fast", "extract.precision=32", "data.synthetic.n_recordings=2"]
+        ["experiment=rpctcn_liver", "debug=fast", "data.synthetic.n_recordings=2"]
     )
     module, staged_dm = prepare(cfg)  # frozen encoders, features cached, standardisers set
     clips_dm = ForceDataModule(
@@ -67,7 +67,56 @@ def test_each_frame_of_a_clip_is_encoded_once(compose):
             pred = module.eval()(batch)
     finally:
         handle.remove()
-    assert seen == [n_frames]  # one encoder pass over the (padded) clips, not one per window
+    real = len(ds.clips[0][1]) + 14 + len(ds.clips[1][1]) + 14
+    assert seen == [real]  # one encoder pass over the real frames of the clips, not one per window
+    assert int(batch["frame_valid"].sum()) == real
     longest = max(len(ds.clips[0][1]), len(ds.clips[1][1]))
     assert n_frames == 2 * (longest + 14)
     assert pred.shape == (int(batch["valid"].sum()),) == (len(ds.clips[0][1]) + len(ds.clips[1][1]),)
+
+
+def test_padding_frames_never_enter_batchnorm_statistics(compose):
+    """A batch of clips of unequal length updates BN running stats exactly as its real frames alone do."""
+    cfg = compose(["experiment=deformation_tcn_liver", "debug=fast", "data.synthetic.frames=96"])
+    module, dm = prepare(cfg)
+    assert cfg.train_mode == "end_to_end"
+    ds = ClipDataset(dm.recordings, dm.splits["train"], 7, 7, centres=8, keys=["deformation"], points=dm.points)
+    lengths = [len(c[1]) for c in ds.clips]
+    short = next(i for i, n in enumerate(lengths) if n < max(lengths))
+    long_ = lengths.index(max(lengths))
+    batch = collate_clips([ds[long_], ds[short]])
+    assert not bool(batch["frame_valid"].all())  # the short clip is padded
+    est = module.estimator
+    bns = [m for m in est.modules() if isinstance(m, torch.nn.BatchNorm1d | torch.nn.BatchNorm2d)]
+    assert bns
+
+    def fresh_stats():
+        for m in bns:
+            m.reset_running_stats()
+            m.momentum = None  # cumulative average: the stats are exactly those of this one batch
+        est.train()
+
+    fresh_stats()
+    est.forward_clip(batch)
+    padded = [m.running_mean.clone() for m in bns]
+    fresh_stats()
+    # encoder BN: all real frames in one pass; head BN: all real windows in one pass
+    real = batch["frame_valid"].reshape(-1)
+    x = batch["deformation"].reshape(-1, *batch["deformation"].shape[2:])[real]
+    feats = est.encoders["deformation"](x)
+    full = feats.new_zeros(real.shape[0], feats.shape[-1])
+    full[real] = feats
+    fused = est.fusion({"deformation": est.standardisers["deformation"](full.reshape(2, -1, feats.shape[-1]))})
+    w = est.temporal.receptive_field
+    windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2)[batch["valid"]]
+    est.temporal(windows)
+    for a, m in zip(padded, bns, strict=True):
+        torch.testing.assert_close(a, m.running_mean, rtol=1e-5, atol=1e-6)
+
+
+def test_end_to_end_standardisers_come_from_training_frames(compose):
+    cfg = compose(["experiment=deformation_tcn_liver", "debug=fast"])
+    module, _ = prepare(cfg)
+    std = module.estimator.standardisers["deformation"]
+    assert not torch.allclose(std.mean, torch.zeros_like(std.mean))  # not left at identity
+    assert not torch.allclose(std.std, torch.ones_like(std.std))

@@ -12,7 +12,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from forcevision.metrics import SUMMARY_KEYS, ForceMetrics, default_bin_edges, evaluate_arrays, summarise
+from forcevision.metrics import (
+    BIN_COLUMNS,
+    BIN_KEYS,
+    SUMMARY_KEYS,
+    ForceBinStats,
+    ForceMetrics,
+    default_bin_edges,
+    evaluate_arrays,
+    inverse_bin_weights,
+    summarise,
+)
 
 REF = np.array([0.0, 5.0, -12.0, 25.0, -33.0, 60.0, 70.0])
 PRED = np.array([1.0, 2.0, -10.0, 30.0, -30.0, 45.0, 80.0])
@@ -136,3 +146,143 @@ def test_properties(ref: np.ndarray, noise: float, seed: int, split: int) -> Non
         if b["n"]:
             assert a["mae"] == pytest.approx(b["mae"], rel=1e-9, abs=1e-12)
             assert a["std"] == pytest.approx(b["std"], rel=1e-6, abs=1e-6)
+            assert a["bias"] == pytest.approx(b["bias"], rel=1e-9, abs=1e-9)
+            assert a["mean_abs_force"] == pytest.approx(b["mean_abs_force"], rel=1e-9, abs=1e-9)
+            if b["relative_bias"] is None:
+                assert a["relative_bias"] is None
+            else:
+                assert a["relative_bias"] == pytest.approx(b["relative_bias"], rel=1e-9, abs=1e-9)
+
+
+def test_per_bin_signed_bias_of_an_under_reached_press() -> None:
+    """Presses are negative: −50 N predicted as −40 N is bias +10 N but relative bias −0.2 (under-reach)."""
+    out = evaluate_arrays(np.array([-50.0, -10.0]), np.array([-40.0, -10.0]), max_abs_force=65.0)
+    assert [tuple(b) for b in out["per_bin"]] == [BIN_KEYS] * 4  # key order of every entry
+    low, mid, big, top = out["per_bin"]
+    assert (big["lo"], big["hi"], big["n"]) == (40.0, 60.0, 1)
+    assert big["bias"] == pytest.approx(10.0)
+    assert big["mean_abs_force"] == pytest.approx(50.0)
+    assert big["relative_bias"] == pytest.approx(-0.2)
+    assert big["mae"] == pytest.approx(10.0)
+    assert low["bias"] == 0.0 and low["mean_abs_force"] == pytest.approx(10.0) and low["relative_bias"] == 0.0
+    for empty in (mid, top):
+        assert empty["n"] == 0
+        assert all(empty[k] is None for k in ("mae", "std", "bias", "mean_abs_force", "relative_bias"))
+    json.dumps(out)
+
+
+def test_per_bin_bias_on_the_mixed_example() -> None:
+    out = evaluate_arrays(REF, PRED, max_abs_force=70.0)
+    b0, b1, b2, b3 = out["per_bin"]
+    # [0,20): ref 0, 5, -12 → pred 1, 2, -10; signed +1, -3, +2; along the force: 0, -3, -2
+    assert b0["bias"] == pytest.approx(0.0)
+    assert b0["mean_abs_force"] == pytest.approx(17.0 / 3)
+    assert b0["relative_bias"] == pytest.approx((-5.0 / 3) / (17.0 / 3))
+    # [20,40): ref 25, -33 → pred 30, -30; signed +5, +3; along the force +5, -3
+    assert b1["bias"] == pytest.approx(4.0)
+    assert b1["mean_abs_force"] == pytest.approx(29.0)
+    assert b1["relative_bias"] == pytest.approx(1.0 / 29.0)
+    assert b2["bias"] is None and b2["relative_bias"] is None
+    # [60,80): ref 60, 70 → pred 45, 80; signed -15, +10
+    assert b3["bias"] == pytest.approx(-2.5)
+    assert b3["mean_abs_force"] == pytest.approx(65.0)
+    assert b3["relative_bias"] == pytest.approx(-2.5 / 65.0)
+
+
+def test_relative_bias_is_none_when_every_reference_is_zero() -> None:
+    out = evaluate_arrays(np.zeros(3), np.array([1.0, -2.0, 4.0]), max_abs_force=10.0)
+    b0 = out["per_bin"][0]
+    assert b0["n"] == 3 and b0["bias"] == pytest.approx(1.0) and b0["mean_abs_force"] == 0.0
+    assert b0["relative_bias"] is None
+
+
+def test_bin_stats_compute_columns_and_sum_states() -> None:
+    stats = ForceBinStats([0.0, 20.0, 40.0, 60.0]).set_dtype(torch.float64)
+    stats.update(torch.tensor([-40.0, 12.0]), torch.tensor([-50.0, 10.0]))
+    rows = stats.compute()
+    assert rows.shape == (5, len(BIN_COLUMNS))
+    n, mae, std, bias, mean_abs, rel = rows[3].tolist()  # the [40, 60) slot
+    assert (n, mae, std, bias, mean_abs, rel) == pytest.approx((1, 10, 0, 10, 50, -0.2))
+    for name in ("count", "sum_abs", "sum_sq", "sum_signed", "sum_directed", "sum_abs_ref"):
+        assert stats._reductions[name] is not None  # summed across DDP processes
+        assert name in stats._defaults
+
+
+def test_per_bin_error_plot_shows_bias(tmp_path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from forcevision import plots
+
+    out = evaluate_arrays(REF, PRED, max_abs_force=70.0)
+    fig = plots.per_bin_error(out["per_bin"], title="test split")
+    assert isinstance(fig, Figure)
+    ax = fig.axes[0]
+    heights = [p.get_height() for p in ax.patches]
+    assert len(heights) == 6  # 3 non-empty bins × (MAE, bias)
+    assert heights[3:] == pytest.approx([0.0, 4.0, -2.5])  # the bias bars, signed
+    assert any("bias" in t.get_text() for t in ax.get_legend().get_texts())
+    assert plots.save(fig, tmp_path / "per_bin_error.png").stat().st_size > 0
+    # entries without bias (an older metrics.json) still plot, MAE only
+    old = [{k: b[k] for k in ("lo", "hi", "n", "mae", "std")} for b in out["per_bin"]]
+    fig_old = plots.per_bin_error(old)
+    assert len(fig_old.axes[0].patches) == 3
+    # an underflow bin (lo = None) is labelled, not a formatting error
+    under = evaluate_arrays(REF, PRED, max_abs_force=70.0, bin_edges=[10.0, 30.0, 50.0])
+    labels = [t.get_text() for t in plots.per_bin_error(under["per_bin"]).axes[0].get_xticklabels()]
+    assert labels[0].startswith("−∞–10") and labels[-1].startswith("50–∞")
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
+
+
+def test_inverse_bin_weights_favour_rare_bins_with_mean_one() -> None:
+    forces = np.r_[np.full(90, -5.0), np.full(9, -30.0), [-62.0]]  # bins 0, 1, (2 empty), 3
+    w = inverse_bin_weights(forces, bin_width=20.0, max_weight=10.0)
+    assert len(w) == 4  # floor(62 / 20) + 1 bins, the last holds the largest force
+    per_sample = np.array(w)[(np.abs(forces) // 20).astype(int)]
+    assert per_sample.mean() == pytest.approx(1.0)
+    assert w[0] < w[1] < w[3]
+    assert max(w) <= 10.0 + 1e-12
+    # equal total weight per bin until the cap binds: c / count with sum_b min(c, 10·count_b) = 100
+    assert w == pytest.approx([0.5, 5.0, 10.0, 10.0])
+    uncapped = inverse_bin_weights(forces, bin_width=20.0, max_weight=1e6)
+    assert uncapped[0] * 90 == pytest.approx(uncapped[1] * 9) == pytest.approx(uncapped[3] * 1)
+    assert np.array(uncapped)[(np.abs(forces) // 20).astype(int)].mean() == pytest.approx(1.0)
+    assert inverse_bin_weights(forces, 20.0, max_weight=1.0)[:2] == pytest.approx([1.0, 1.0])
+    assert inverse_bin_weights(np.full(4, 3.0), 20.0) == [1.0]
+
+
+def test_inverse_bin_weights_errors() -> None:
+    with pytest.raises(ValueError, match="at least one"):
+        inverse_bin_weights(np.array([]), 20.0)
+    with pytest.raises(ValueError, match="bin_width"):
+        inverse_bin_weights(np.ones(3), 0.0)
+    with pytest.raises(ValueError, match="max_weight"):
+        inverse_bin_weights(np.ones(3), 20.0, max_weight=0.5)
+    with pytest.raises(ValueError, match="NaN"):
+        inverse_bin_weights(np.array([1.0, np.nan]), 20.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(ref=forces, noise=st.floats(-30, 30), seed=st.integers(0, 2**16))
+def test_bias_properties(ref: np.ndarray, noise: float, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pred = ref + noise + rng.standard_normal(ref.shape)
+    out = evaluate_arrays(ref, pred, max_abs_force=float(max(np.abs(ref).max(), 1.0)))
+    idx = np.floor(np.abs(ref) / 20.0).astype(int)
+    for i, b in enumerate(out["per_bin"]):
+        sel = idx == i
+        assert b["n"] == int(sel.sum())
+        if not b["n"]:
+            continue
+        err = pred[sel] - ref[sel]
+        assert b["bias"] == pytest.approx(err.mean(), abs=1e-9)
+        assert b["mean_abs_force"] == pytest.approx(np.abs(ref[sel]).mean(), abs=1e-9)
+        if b["mean_abs_force"] > 0:
+            along = (np.sign(ref[sel]) * err).mean() / np.abs(ref[sel]).mean()
+            assert b["relative_bias"] == pytest.approx(along, rel=1e-9, abs=1e-9)
+    total_signed = sum(b["bias"] * b["n"] for b in out["per_bin"] if b["n"])
+    assert total_signed / ref.size == pytest.approx((pred - ref).mean(), abs=1e-9)

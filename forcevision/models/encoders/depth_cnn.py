@@ -32,14 +32,38 @@ def depth_to_input(depth: Tensor) -> Tensor:
     return torch.cat([rel, mask], dim=1)
 
 
+#: depth_cnn inputs: per-frame relative depth, or depth − the recording's rest depth (data/deformation.py)
+DEPTH_INPUTS = ("depth", "deformation")
+#: deformation is scaled from metres so that a centimetre of displacement reads 1
+DEFORMATION_SCALE = 100.0
+
+
 @ENCODERS.register("depth_cnn")
 class DepthCNNEncoder(FreezableMixin, Encoder):
-    """Four stride-2 conv blocks (width·1, 2, 4, 8 channels; BN, ReLU), global average pool, Linear."""
+    """Four stride-2 conv blocks (width·1, 2, 4, 8 channels; BN, ReLU), global pool, Linear.
+
+    ``input: depth`` reads each frame's depth relative to its own median (camera-distance free);
+    ``input: deformation`` reads depth minus the recording's rest depth (the dimple and the tools, with the
+    scene's shape removed), in centimetres. ``pool: avg | max`` (max keeps a small local dimple from being
+    averaged away over the frame).
+    """
 
     input_key = "depth"
 
-    def __init__(self, out_dim: int = 256, width: int = 32, freeze: bool = False) -> None:
+    def __init__(
+        self,
+        out_dim: int = 256,
+        width: int = 32,
+        freeze: bool = False,
+        input: str = "depth",  # noqa: A002 - the config key users write
+        pool: str = "avg",
+    ) -> None:
         super().__init__()
+        if input not in DEPTH_INPUTS:
+            raise ValueError(f"depth_cnn: unknown input '{input}'; valid: {', '.join(DEPTH_INPUTS)}")
+        if pool not in ("avg", "max"):
+            raise ValueError(f"depth_cnn: unknown pool '{pool}'; valid: avg, max")
+        self.input_key = input  # type: ignore[misc]  # the instance reads the modality it was built for
         self.out_dim = int(out_dim)
         chans = [2, width, 2 * width, 4 * width, 8 * width]
         layers: list[nn.Module] = []
@@ -49,11 +73,19 @@ class DepthCNNEncoder(FreezableMixin, Encoder):
                 nn.BatchNorm2d(cout),
                 nn.ReLU(inplace=True),
             ]
-        self.body = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
+        pooling = nn.AdaptiveAvgPool2d(1) if pool == "avg" else nn.AdaptiveMaxPool2d(1)
+        self.body = nn.Sequential(*layers, pooling, nn.Flatten())
         self.head = nn.Linear(chans[-1], self.out_dim)
         self.frozen = freeze
         if freeze:
             freeze_module(self)
 
     def forward(self, x: Tensor) -> Tensor:
+        if self.input_key == "deformation":
+            if x.ndim != 4 or x.shape[1] != 2:
+                raise ValueError(
+                    f"depth_cnn: expected deformation [N, 2, h, w], got shape {tuple(x.shape)}"
+                )
+            x = torch.cat([x[:, :1].float() * DEFORMATION_SCALE, x[:, 1:].float()], dim=1)
+            return self.head(self.body(x))
         return self.head(self.body(depth_to_input(x)))

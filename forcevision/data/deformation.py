@@ -1,0 +1,99 @@
+"""Depth as deformation: each depth frame minus a rest-state depth of the same view.
+
+Tissue that is pressed moves away from the camera by about the indentation, a few millimetres against a
+~0.7 m working distance; subtracting a rest-state depth of the same (static) view removes the scene's
+shape so that an encoder sees the dimple and the tools instead. The rest state is estimated without force
+labels, as a robust per-pixel statistic (the median over valid samples) of the recording's training frames:
+instruments and dimples occupy any one pixel for a minority of the frames, so the median is the surface.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+
+import numpy as np
+
+from forcevision.data.recording import Recording
+
+__all__ = ["REST_STATISTICS", "deformation_inputs", "estimate_rest_depth", "fit_rest_depths"]
+
+REST_STATISTICS = ("median", "max_valid_share")
+#: frames read for the estimate at most (evenly spaced); bounds time and memory on long recordings
+MAX_REST_FRAMES = 256
+
+
+def estimate_rest_depth(
+    depth: np.ndarray, frames: Sequence[int] | np.ndarray | None = None, max_frames: int = MAX_REST_FRAMES
+) -> np.ndarray:
+    """Per-pixel median of the valid (non-zero) samples of ``depth[frames]`` (raw units, 0 = invalid).
+
+    ``depth`` is ``[T, h, w]`` (uint16 or float); ``frames`` defaults to all. A pixel with no valid sample
+    is 0 (invalid) in the result, which has ``depth``'s dtype. No force label is read.
+    """
+    depth = np.asarray(depth)
+    if depth.ndim != 3:
+        raise ValueError(f"rest depth: expected depth frames [T, h, w], got shape {depth.shape}")
+    idx = np.arange(len(depth)) if frames is None else np.unique(np.asarray(frames, dtype=np.int64))
+    if len(idx) == 0:
+        raise ValueError("rest depth: no frames to estimate it from")
+    if len(idx) > max_frames:
+        idx = idx[np.linspace(0, len(idx) - 1, max_frames).round().astype(np.int64)]
+    stack = depth[idx].astype(np.float32)
+    stack[stack <= 0] = np.nan
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels → NaN → 0 below
+            rest = np.nanmedian(stack, axis=0)
+    rest = np.nan_to_num(rest, nan=0.0)
+    if np.issubdtype(depth.dtype, np.integer):
+        return np.round(rest).astype(depth.dtype)
+    return rest.astype(depth.dtype)
+
+
+def fit_rest_depths(
+    recordings: Sequence[Recording], frames: dict[int, np.ndarray]
+) -> dict[str, str]:
+    """Set ``recording.rest_depth`` for every recording from its ``frames`` (the training frames).
+
+    A recording without frames there (held out whole, or evaluated from a checkpoint) uses all of its own
+    frames: still no label is read. Returns the source per recording name (``train`` or ``all``), for
+    metrics.json.
+    """
+    sources = {}
+    for i, rec in enumerate(recordings):
+        own = frames.get(i)
+        has_train = own is not None and len(own) > 0
+        rec.rest_depth = estimate_rest_depth(rec.depth, own if has_train else None)
+        sources[rec.name] = "train" if has_train else "all"
+    return sources
+
+
+def rest_fingerprint(recording: Recording) -> str:
+    """A short hash of the recording's rest depth ('' without one), for feature-cache keys."""
+    rest = getattr(recording, "rest_depth", None)
+    if rest is None:
+        return ""
+    a = np.ascontiguousarray(rest)
+    return hashlib.blake2b(memoryview(a).cast("B"), digest_size=6).hexdigest()
+
+
+def deformation_inputs(recording: Recording, frames: np.ndarray) -> np.ndarray:
+    """``[n, 2, h, w]`` float32: depth − rest depth in metres (0 where either is invalid), validity mask.
+
+    Positive values move away from the camera (tissue pushed in); instruments in front of the rest surface
+    are negative.
+    """
+    rest = getattr(recording, "rest_depth", None)
+    if rest is None:
+        raise ValueError(
+            f"recording '{recording.name}' has no rest depth, but an encoder needs 'deformation' "
+            "(the data module fits it from the training frames; call fit_rest_depths first)"
+        )
+    depth = recording.depth[np.asarray(frames, dtype=np.int64)].astype(np.float32)
+    rest = np.asarray(rest, dtype=np.float32)[None]
+    valid = (depth > 0) & (rest > 0)
+    disp = np.where(valid, (depth - rest) * np.float32(recording.depth_scale), np.float32(0.0))
+    return np.stack([disp, valid.astype(np.float32)], axis=1)
