@@ -20,7 +20,15 @@ from omegaconf import OmegaConf
 
 from forcevision.outputs import atomic_write_text
 
-MODEL_ORDER = ("single_frame_rgb", "rgb_tcn", "pc_tcn", "rpctcn")
+MODEL_ORDER = (
+    "single_frame_rgb",
+    "single_frame_rgb_lite",
+    "rgb_tcn",
+    "rgb_tcn_lite",
+    "pc_tcn",
+    "rpctcn",
+    "rpctcn_lite",
+)
 
 
 def collect(sweep_dir: str | Path, split: str = "test") -> list[dict[str, Any]]:

@@ -25,6 +25,7 @@ DEFAULT_PLUGIN_DIR = "plugins"
 BUILTIN_MODULES = (
     "forcevision.models.encoders.vgg",
     "forcevision.models.encoders.resnet",
+    "forcevision.models.encoders.timm_backbone",
     "forcevision.models.encoders.pointnet",
     "forcevision.models.encoders.depth_cnn",
     "forcevision.models.encoders.state",

@@ -24,6 +24,7 @@ from forcevision.lit.module import ForceLitModule
 from forcevision.metrics import evaluate_arrays, inverse_bin_weights
 from forcevision.models.estimator import ForceEstimator
 from forcevision.outputs import atomic_write_text, write_metrics, write_predictions
+from forcevision.runtime import keep_freed_memory
 
 TRAIN_MODES = ("staged", "end_to_end")
 
@@ -314,6 +315,7 @@ def _print_summary(metrics: dict[str, Any], paths: dict[str, Path]) -> None:
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Train, evaluate val and test with the best checkpoint, write the run outputs; return metrics."""
     started = time.perf_counter()
+    keep_freed_memory()  # no page-fault storm from re-mapped activations (forcevision/runtime.py)
     out_dir = _output_dir(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))

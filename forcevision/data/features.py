@@ -81,7 +81,9 @@ def weights_fingerprint(module: torch.nn.Module) -> str:
         t = tensor.detach().cpu().contiguous()
         h.update(str((t.dtype, tuple(t.shape))).encode())
         if t.numel():
-            h.update(memoryview(t.view(torch.uint8).numpy()).cast("B") if t.dim() else t.numpy().tobytes())
+            # reshape(-1): a "contiguous" tensor with size-1 dims (e.g. channels_last 1×1 convs) may
+            # still carry odd strides there, which the byte view rejects
+            h.update(memoryview(t.reshape(-1).view(torch.uint8).numpy()).cast("B"))
     return h.hexdigest()
 
 

@@ -1,0 +1,19 @@
+# @package _global_
+# Table 1 of the paper with a pretrained image backbone offline (EfficientNet-Lite0 in the image slot) on the synthetic phantom benchmark: single-frame RGB, RGB-TCN, PC-TCN and RPC-TCN
+# × seeds, one multirun; at its end results.md / results.csv / mae_against_epoch.png land in the sweep dir.
+#   python -m forcevision experiment=ablation_lite_phantom
+defaults:
+  - override /data: synthetic_phantom
+
+task_name: ablation_lite_phantom
+encoder_seed: 0      # one random backbone for every seed (as pretrained weights would be): seeds vary the head
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      model: single_frame_rgb_lite,rgb_tcn_lite,pc_tcn,rpctcn_lite
+      seed: 0,1,2
+  callbacks:
+    results_table:
+      _target_: forcevision.ablation.ResultsTable
