@@ -29,6 +29,7 @@ BUILTIN_MODULES = (
     "forcevision.models.encoders.pointnet",
     "forcevision.models.encoders.depth_cnn",
     "forcevision.models.encoders.state",
+    "forcevision.models.encoders.indentation",
     "forcevision.models.fusion.concat",
     "forcevision.models.fusion.attention",
     "forcevision.models.temporal.tcn",

@@ -347,6 +347,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     }
     metrics["train_mode"] = str(cfg.train_mode)
     metrics["extract_precision"] = str(module.hparams.extract_precision)
+    if getattr(dm, "rest_sources", None):
+        metrics["rest_depth"] = dict(dm.rest_sources)
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
     figures = write_figures(out_dir, metrics, rows, list(trainer.loggers))
     write_outputs(out_dir, metrics, rows, **({"checkpoint": Path(best)} if best else {}), **figures)

@@ -16,9 +16,10 @@ import numpy as np
 
 from forcevision.data.recording import Recording
 
-__all__ = ["REST_STATISTICS", "deformation_inputs", "estimate_rest_depth", "fit_rest_depths"]
+__all__ = ["REST_INPUTS", "deformation_inputs", "estimate_rest_depth", "fit_rest_depths"]
 
-REST_STATISTICS = ("median", "max_valid_share")
+#: modalities computed from a recording's rest depth (their cached features are keyed by it too)
+REST_INPUTS = ("deformation", "indentation")
 #: frames read for the estimate at most (evenly spaced); bounds time and memory on long recordings
 MAX_REST_FRAMES = 256
 

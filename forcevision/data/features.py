@@ -20,7 +20,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from forcevision.data.datasets import FrameDataset
-from forcevision.data.deformation import rest_fingerprint
+from forcevision.data.deformation import REST_INPUTS, rest_fingerprint
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Recording
 from forcevision.models.estimator import ForceEstimator
@@ -107,6 +107,9 @@ class FeatureCache:
             "precision": canonical_precision(precision),
             "points": asdict(points) if getattr(encoder, "input_key", "") == "points" else None,
         }
+        input_spec = getattr(encoder, "input_spec", None)  # preprocessing that travels with the weights
+        if input_spec is not None:
+            spec["input"] = input_spec
         name = str(config.get("name", "encoder"))
         return (
             f"{name}-{hashlib.blake2b(json.dumps(spec, sort_keys=True).encode(), digest_size=10).hexdigest()}"
@@ -114,7 +117,7 @@ class FeatureCache:
 
     def path(self, key: str, recording: Recording, input_key: str = "") -> Path:
         """Where one recording's features for one encoder key live (deformation: also per rest depth)."""
-        rest = rest_fingerprint(recording) if input_key == "deformation" else ""
+        rest = rest_fingerprint(recording) if input_key in REST_INPUTS else ""
         return self.root / key / f"{recording_fingerprint(recording)}{'-' + rest if rest else ''}.npy"
 
     def load(self, path: Path, n_frames: int, dim: int) -> np.ndarray | None:

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from forcevision.data.contact import indentation_inputs
 from forcevision.data.deformation import deformation_inputs
 from forcevision.data.geometry import depth_frames_to_points
 from forcevision.data.recording import Recording
@@ -41,7 +42,8 @@ def frame_inputs(
     """Model inputs of ``frames`` of one recording for the modalities in ``keys``.
 
     rgb → uint8 [n, 3, H, W]; depth → float32 [n, 1, h, w] metres; deformation → float32 [n, 2, h, w]
-    (depth − rest depth in metres, validity); points → float32 [n, P, 3]; state → float32 [n, S].
+    (depth − rest depth in metres, validity); indentation → float32 [n, tools] metres (data/contact.py);
+    points → float32 [n, P, 3]; state → float32 [n, S].
     """
     frames = np.asarray(frames, dtype=np.int64)
     out: dict[str, np.ndarray] = {}
@@ -61,6 +63,8 @@ def frame_inputs(
             ).astype(np.float32)
         elif key == "deformation":
             out["deformation"] = deformation_inputs(recording, frames)
+        elif key == "indentation":
+            out["indentation"] = indentation_inputs(recording, frames)
         elif key == "state":
             if recording.state is None:
                 raise ValueError(

@@ -104,7 +104,7 @@ class ForceDataModule(L.LightningDataModule):
     def _fit_rest_depths(self) -> None:
         """Deformation inputs: each recording's rest depth from its training frames (no labels read)."""
         self.rest_sources: dict[str, str] = {}
-        if "deformation" in self.keys:
+        if {"deformation", "indentation"} & set(self.keys):
             self.rest_sources = fit_rest_depths(self.recordings, self.training_frames())
 
     def targets(self, split: str) -> np.ndarray:

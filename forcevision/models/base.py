@@ -8,6 +8,7 @@ Modality tensors as the data layer delivers them:
 - ``rgb``: uint8 ``[N, 3, H, W]`` in RGB order (encoders do their own scaling / normalisation);
 - ``depth``: float32 ``[N, 1, h, w]`` in metres, 0 where invalid;
 - ``deformation``: float32 ``[N, 2, h, w]``: depth − the recording's rest depth (metres), validity mask;
+- ``indentation``: float32 ``[N, tools]``: rest-surface height around each tool tip − the tip height (m);
 - ``points``: float32 ``[N, P, 3]``, normalised to the unit sphere;
 - ``state``: float32 ``[N, S]`` robot state.
 """
@@ -18,7 +19,7 @@ from typing import ClassVar
 
 from torch import Tensor, nn
 
-MODALITIES = ("rgb", "depth", "deformation", "points", "state")
+MODALITIES = ("rgb", "depth", "deformation", "indentation", "points", "state")
 
 
 class Encoder(nn.Module):
