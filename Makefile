@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 run: install
-	$(PYTHON) -m forcevision experiment=rpctcn_liver
+	$(PYTHON) -m forcevision experiment=contact_tcn_liver
 
 test: install
 	$(PYTHON) -m pytest -q -m "not slow"

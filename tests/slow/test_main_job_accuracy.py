@@ -1,0 +1,45 @@
+"""The main job's composition on the default synthetic liver benchmark, blocked split, three seeds:
+``python -m forcevision -m experiment=contact_tcn_liver seed=0,1,2``.
+
+Acceptance (issue 9): mean test MAE ≤ 0.35 × the training-median baseline with Pearson r ≥ 0.95, every seed
+below the median, and the signed bias of every |F| > 40 N bin (with ≥ 5 test frames) within ±25 % of the
+bin's mean force.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.slow
+def test_contact_tcn_sees_forces_on_held_out_blocks(tmp_path: Path) -> None:
+    sweep = tmp_path / "sweep"
+    cmd = [
+        sys.executable, "-m", "forcevision", "-m", "experiment=contact_tcn_liver", "seed=0,1,2",
+        "logger=none", f"hydra.sweep.dir={sweep}", f"paths.cache_dir={tmp_path / 'cache'}",
+    ]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FORCEVISION_OFFLINE": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=3600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    runs = [json.loads(p.read_text()) for p in sorted(sweep.glob("*/metrics.json"))]
+    assert len(runs) == 3
+    mae = [r["test"]["mae"] for r in runs]
+    median = [r["baselines"]["median"]["test"]["mae"] for r in runs]
+    r = [r["test"]["pearson_r"] for r in runs]
+    print(f"contact_tcn test MAE {mae}, r {r}, median baseline {median}")
+    assert all(m < b for m, b in zip(mae, median, strict=True))
+    assert statistics.mean(mae) <= 0.35 * statistics.mean(median)
+    assert statistics.mean(r) >= 0.95
+    for run in runs:
+        for b in run["test"]["per_bin"]:
+            if b["lo"] is not None and b["lo"] >= 40.0 and b["n"] >= 5:
+                assert abs(b["relative_bias"]) <= 0.25, b
