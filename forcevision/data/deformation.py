@@ -54,9 +54,7 @@ def estimate_rest_depth(
     return rest.astype(depth.dtype)
 
 
-def fit_rest_depths(
-    recordings: Sequence[Recording], frames: dict[int, np.ndarray]
-) -> dict[str, str]:
+def fit_rest_depths(recordings: Sequence[Recording], frames: dict[int, np.ndarray]) -> dict[str, str]:
     """Set ``recording.rest_depth`` for every recording from its ``frames`` (the training frames).
 
     A recording without frames there (held out whole, or evaluated from a checkpoint) uses all of its own

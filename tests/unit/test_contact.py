@@ -35,8 +35,10 @@ def plane_recording(height: float, tilt: float, tips: np.ndarray, size: int = 81
         t=np.arange(n, dtype=np.int64),
         intrinsics=K,
         state=np.concatenate([tips, np.zeros_like(tips)], axis=1).astype(np.float32),
-        meta={"camera_from_specimen": {"origin": origin.tolist(), "axes": axes.tolist()},
-              "state_fields": ["x0", "y0", "z0", "vx0", "vy0", "vz0"]},
+        meta={
+            "camera_from_specimen": {"origin": origin.tolist(), "axes": axes.tolist()},
+            "state_fields": ["x0", "y0", "z0", "vx0", "vy0", "vz0"],
+        },
     )
 
 

@@ -110,7 +110,9 @@ def test_data_module_fits_the_rest_depth_on_training_frames_only(compose):
 
 
 def test_depth_cnn_reads_deformation_when_asked():
-    enc = ENCODERS.build({"name": "depth_cnn", "input": "deformation", "pool": "max", "out_dim": 16}, config_key="x")
+    enc = ENCODERS.build(
+        {"name": "depth_cnn", "input": "deformation", "pool": "max", "out_dim": 16}, config_key="x"
+    )
     assert enc.input_key == "deformation"
     assert ENCODERS.build({"name": "depth_cnn"}, config_key="x").input_key == "depth"
     x = torch.zeros(3, 2, 40, 40)

@@ -29,9 +29,7 @@ def _predictions(module, loader) -> dict[tuple[int, int], float]:
 
 
 def test_staged_and_end_to_end_predict_the_same(compose):
-    cfg = compose(
-        ["experiment=rpctcn_liver", "debug=fast", "data.synthetic.n_recordings=2"]
-    )
+    cfg = compose(["experiment=rpctcn_liver", "debug=fast", "data.synthetic.n_recordings=2"])
     module, staged_dm = prepare(cfg)  # frozen encoders, features cached, standardisers set
     clips_dm = ForceDataModule(
         staged_dm.cfg,
@@ -80,7 +78,9 @@ def test_padding_frames_never_enter_batchnorm_statistics(compose):
     cfg = compose(["experiment=deformation_tcn_liver", "debug=fast", "data.synthetic.frames=96"])
     module, dm = prepare(cfg)
     assert cfg.train_mode == "end_to_end"
-    ds = ClipDataset(dm.recordings, dm.splits["train"], 7, 7, centres=8, keys=["deformation"], points=dm.points)
+    ds = ClipDataset(
+        dm.recordings, dm.splits["train"], 7, 7, centres=8, keys=["deformation"], points=dm.points
+    )
     lengths = [len(c[1]) for c in ds.clips]
     short = next(i for i, n in enumerate(lengths) if n < max(lengths))
     long_ = lengths.index(max(lengths))
@@ -106,7 +106,9 @@ def test_padding_frames_never_enter_batchnorm_statistics(compose):
     feats = est.encoders["deformation"](x)
     full = feats.new_zeros(real.shape[0], feats.shape[-1])
     full[real] = feats
-    fused = est.fusion({"deformation": est.standardisers["deformation"](full.reshape(2, -1, feats.shape[-1]))})
+    fused = est.fusion(
+        {"deformation": est.standardisers["deformation"](full.reshape(2, -1, feats.shape[-1]))}
+    )
     w = est.temporal.receptive_field
     windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2)[batch["valid"]]
     est.temporal(windows)

@@ -83,9 +83,7 @@ class DepthCNNEncoder(FreezableMixin, Encoder):
     def forward(self, x: Tensor) -> Tensor:
         if self.input_key == "deformation":
             if x.ndim != 4 or x.shape[1] != 2:
-                raise ValueError(
-                    f"depth_cnn: expected deformation [N, 2, h, w], got shape {tuple(x.shape)}"
-                )
+                raise ValueError(f"depth_cnn: expected deformation [N, 2, h, w], got shape {tuple(x.shape)}")
             x = torch.cat([x[:, :1].float() * DEFORMATION_SCALE, x[:, 1:].float()], dim=1)
             return self.head(self.body(x))
         return self.head(self.body(depth_to_input(x)))
