@@ -16,6 +16,13 @@ TRAIN = [
     "trainer.max_epochs=2",
     "logger=none",
 ]
+#: the data of the training run above (debug=fast), as eval's overrides
+SAME_DATA = [
+    "data.synthetic.n_recordings=1",
+    "data.synthetic.frames=64",
+    "++data.synthetic.rgb_size=64",
+    "++data.synthetic.depth_size=48",
+]
 
 
 def test_eval_from_checkpoint_reproduces_test_metrics_and_evaluates_all(tmp_path):
@@ -31,10 +38,7 @@ def test_eval_from_checkpoint_reproduces_test_metrics_and_evaluates_all(tmp_path
         compose_train(
             [
                 f"ckpt_path={ckpt}",
-                "data.synthetic.n_recordings=1",
-                "data.synthetic.frames=64",
-                "++data.synthetic.rgb_size=64",
-                "++data.synthetic.depth_size=48",
+                *SAME_DATA,
                 cache,
             ],
             tmp_path / "eval_same",
@@ -108,10 +112,7 @@ def test_checkpoint_carries_the_extraction_precision_and_eval_reuses_it(tmp_path
         compose_train(
             [
                 f"ckpt_path={ckpt}",
-                "data.synthetic.n_recordings=1",
-                "data.synthetic.frames=64",
-                "++data.synthetic.rgb_size=64",
-                "++data.synthetic.depth_size=48",
+                *SAME_DATA,
                 "extract.cache=false",
             ],
             tmp_path / "eval_same",

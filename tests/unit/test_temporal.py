@@ -182,3 +182,23 @@ def test_single_frame_head() -> None:
     assert head.forward_clip(torch.randn(2, 9, 12)).shape == (2, 9)
     with pytest.raises(ValueError, match="expected a window of T=1 frames, got T=15"):
         head(torch.randn(3, 15, 12))
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [{"name": "tcn"}, {"name": "single_frame"}, {"name": "lstm"}, {"name": "lstm", "causal": True}],
+    ids=["tcn", "single_frame", "lstm", "lstm_causal"],
+)
+def test_heads_do_not_saturate_so_they_can_reach_beyond_the_training_range(cfg: dict) -> None:
+    """Scaling the input up scales the output without bound (no tanh/sigmoid on the way out)."""
+    from forcevision.registry import TEMPORAL_HEADS
+
+    torch.manual_seed(0)
+    head = TEMPORAL_HEADS.build(cfg, config_key="model.temporal", in_dim=8).eval()
+    if getattr(head, "skip", None) is not None:
+        torch.nn.init.normal_(head.skip.weight)  # as after training: the linear path carries signal
+    x = torch.randn(4, head.receptive_field, 8)
+    with torch.no_grad():
+        small = head(x).abs().max()
+        large = head(1000 * x).abs().max()
+    assert large > 50 * small, (float(small), float(large))

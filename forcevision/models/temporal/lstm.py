@@ -17,6 +17,10 @@ class LSTMHead(WindowedHead):
     Windows: ``causal=False`` centres the window on the target (lookahead ``window // 2``, window
     odd); ``causal=True`` uses the ``window`` past frames ending at the target (lookahead 0).
 
+    ``linear_skip`` (default true) adds a linear read-out of the target frame's features: the LSTM's own
+    outputs are bounded by tanh, so without it the prediction saturates and cannot reach forces beyond
+    the training range.
+
     Read-out: a unidirectional LSTM predicts from its *last* step's output, which has seen the whole
     window (for a causal window the last step is the target itself). A bidirectional LSTM predicts
     from its output at the target frame's position (index ``window − 1 − lookahead``), where the
@@ -34,6 +38,7 @@ class LSTMHead(WindowedHead):
         bidirectional: bool = False,
         causal: bool = False,
         dropout: float = 0.0,
+        linear_skip: bool = True,
     ) -> None:
         super().__init__()
         head = "lstm"
@@ -65,7 +70,20 @@ class LSTMHead(WindowedHead):
         self.out = nn.Linear(hidden * (2 if self.bidirectional else 1), 1)
         #: index of the window step whose output feeds the read-out
         self.readout_index = window - 1 - self.lookahead if self.bidirectional else window - 1
+        # the LSTM's outputs are bounded (tanh), so its read-out saturates; a linear path from the target
+        # frame's features lets the prediction grow beyond the training range (large presses)
+        self.skip = nn.Linear(in_dim, 1, bias=False) if linear_skip else None
+        if self.skip is not None:
+            nn.init.zeros_(self.skip.weight)
 
     def _forward_window(self, x: Tensor) -> Tensor:
         h, _ = self.lstm(self.proj(x))  # [B, T, H·dirs]
-        return self.out(self.drop(h[:, self.readout_index])).squeeze(-1)
+        out = self.out(self.drop(h[:, self.readout_index])).squeeze(-1)
+        if self.skip is not None:
+            out = out + self.skip(x[:, self.readout_index_target]).squeeze(-1)
+        return out
+
+    @property
+    def readout_index_target(self) -> int:
+        """Index of the target frame in the window."""
+        return self.receptive_field - 1 - self.lookahead
