@@ -31,9 +31,9 @@ def load_checkpoint(path: str | Path) -> ForceLitModule:
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate ``cfg.ckpt_path`` on ``cfg.data``; return the metrics written to the run dir."""
     from forcevision.train import (
-        _output_dir,
         baselines,
         evaluate,
+        run_output_dir,
         serve_features,
         write_figures,
         write_outputs,
@@ -59,7 +59,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         enable_model_summary=False,
     )
     results, rows = evaluate(trainer, module, dm)
-    out_dir = _output_dir(cfg)
+    out_dir = run_output_dir(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     metrics: dict[str, Any] = dict(results)

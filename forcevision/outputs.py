@@ -28,21 +28,22 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     return path
 
 
-def _json_safe(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
+    """``value`` with numpy scalars as Python numbers and non-finite floats as None (strict JSON)."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
+        return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
+        return [json_safe(v) for v in value]
     if hasattr(value, "item") and callable(value.item):
-        return _json_safe(value.item())
+        return json_safe(value.item())
     return value
 
 
 def write_metrics(path: str | os.PathLike[str], metrics: Mapping[str, Any]) -> Path:
     """metrics.json (NaN and inf become null so every JSON reader accepts it)."""
-    return atomic_write_text(path, json.dumps(_json_safe(metrics), indent=2, allow_nan=False) + "\n")
+    return atomic_write_text(path, json.dumps(json_safe(metrics), indent=2, allow_nan=False) + "\n")
 
 
 PREDICTION_COLUMNS = ("split", "recording", "frame", "t", "reference", "prediction")

@@ -37,7 +37,8 @@ def _instantiate_all(node: Any) -> list[Any]:
     return [instantiate(v) for v in node.values() if v and "_target_" in v]
 
 
-def _output_dir(cfg: DictConfig) -> Path:
+def run_output_dir(cfg: DictConfig) -> Path:
+    """The run's output folder: Hydra's run dir, or ``cfg.output_dir`` outside a Hydra run."""
     try:
         return Path(cfg.paths.output_dir)
     except Exception:  # noqa: BLE001 - outside a Hydra run (e.g. compose() in tests)
@@ -316,7 +317,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     """Train, evaluate val and test with the best checkpoint, write the run outputs; return metrics."""
     started = time.perf_counter()
     keep_freed_memory()  # no page-fault storm from re-mapped activations (forcevision/runtime.py)
-    out_dir = _output_dir(cfg)
+    out_dir = run_output_dir(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     module, dm = prepare(cfg)

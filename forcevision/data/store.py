@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from forcevision.data.recording import Intrinsics, Recording
-from forcevision.outputs import _json_safe
+from forcevision.outputs import json_safe
 
 SCHEMA_VERSION = 1
 META_FILE = "meta.json"
@@ -55,7 +55,7 @@ def _meta_document(rec: Recording) -> dict[str, Any]:
         if getattr(rec, key) is not None
     }
     doc["meta"] = meta
-    return _json_safe(doc)
+    return json_safe(doc)
 
 
 def _check_shapes(rec: Recording) -> None:

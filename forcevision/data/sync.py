@@ -59,7 +59,7 @@ def _where(i: int, label: str, lines: Sequence[int] | None) -> str:
     return f"{label} line {lines[i]}" if lines is not None else f"{label} index {i}"
 
 
-def _clean_frames(
+def clean_frames(
     t: np.ndarray, on_error: str, label: str, lines: Sequence[int] | None
 ) -> tuple[np.ndarray, int, int]:
     """Indices of frames with strictly increasing stamps (later duplicates / backward stamps dropped)."""
@@ -165,7 +165,7 @@ def synchronise(
         i = int(np.flatnonzero(~np.isfinite(force).all(axis=1))[0])
         raise SyncError(f"non-finite force value at {_where(i, force_label, force_lines)}")
 
-    fidx, fdup, fback = _clean_frames(frame_t, on_error, frame_label, frame_lines)
+    fidx, fdup, fback = clean_frames(frame_t, on_error, frame_label, frame_lines)
     st, sv, sdup, sback = _clean_force(force_t, force, on_error, force_label, force_lines)
     tol = int(round(tolerance_ms * 1e6))
     ft = frame_t[fidx]

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from forcevision.data.recording import GAO2018_INTRINSICS, Intrinsics, Recording
-from forcevision.data.sync import SyncError, _clean_frames
+from forcevision.data.sync import SyncError, clean_frames
 
 FORCE_COLUMNS = ("field.wrench.force.x", "field.wrench.force.y", "field.wrench.force.z")
 STAMP_COLUMN = "field.header.stamp"
@@ -190,7 +190,7 @@ def read_gao2018(root: str | Path, name: str | None = None, on_error: str = "rai
     ok = np.flatnonzero(keep)
     bad_stamp: dict[int, str] = {}
     try:
-        clean, dup, back = _clean_frames(stamps[ok], on_error, str(force_path), [int(i) + 2 for i in ok])
+        clean, dup, back = clean_frames(stamps[ok], on_error, str(force_path), [int(i) + 2 for i in ok])
     except SyncError as exc:
         raise Gao2018FormatError(str(exc)) from None
     for i in np.setdiff1d(ok, ok[clean]).tolist():
