@@ -54,8 +54,10 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
     model_cfg = to_container(cfg.model)
     encoder_seed = cfg.get("encoder_seed")
     estimator = ForceEstimator(**model_cfg, seed=int(cfg.seed if encoder_seed is None else encoder_seed))
+    data_cfg = to_container(cfg.data)
+    data_cfg["points"] = {**(data_cfg.get("points") or {}), "displacement": estimator.points_displacement}
     dm = ForceDataModule(
-        to_container(cfg.data),
+        data_cfg,
         estimator.lookbehind,
         estimator.lookahead,
         estimator.input_keys,
@@ -79,7 +81,7 @@ def prepare(cfg: DictConfig) -> tuple[ForceLitModule, ForceDataModule]:
         max_abs_force=dm.max_abs_force,
         train_median=float(np.median(train_forces)),
         bin_width=float(cfg.metrics.bin_width),
-        points=to_container(cfg.data.points),
+        points=data_cfg["points"],
         plugins=discovery.loaded_plugins(),
         pretrained={slot: bool(enc.pretrained_loaded) for slot, enc in estimator.encoders.items()},
         extract_precision=canonical_precision(cfg.extract.precision),

@@ -41,6 +41,11 @@ def canonical_precision(precision: object) -> str:
     raise ValueError(f"extract.precision: unknown precision {precision!r}; valid: {', '.join(PRECISIONS)}")
 
 
+def uses_rest_depth(input_key: str, points: PointCloudSpec) -> bool:
+    """Whether an encoder's input is computed from the recording's rest depth."""
+    return input_key in REST_INPUTS or (input_key == "points" and points.displacement)
+
+
 def resolve_device(device: str) -> torch.device:
     """``auto`` → CUDA when available, else CPU."""
     if device == "auto":
@@ -115,9 +120,10 @@ class FeatureCache:
             f"{name}-{hashlib.blake2b(json.dumps(spec, sort_keys=True).encode(), digest_size=10).hexdigest()}"
         )
 
-    def path(self, key: str, recording: Recording, input_key: str = "") -> Path:
-        """Where one recording's features for one encoder key live (deformation: also per rest depth)."""
-        rest = rest_fingerprint(recording) if input_key in REST_INPUTS else ""
+    def path(self, key: str, recording: Recording, uses_rest: bool = False) -> Path:
+        """Where one recording's features for one encoder key live (inputs read from the rest depth:
+        also per rest depth)."""
+        rest = rest_fingerprint(recording) if uses_rest else ""
         return self.root / key / f"{recording_fingerprint(recording)}{'-' + rest if rest else ''}.npy"
 
     def load(self, path: Path, n_frames: int, dim: int) -> np.ndarray | None:
@@ -211,7 +217,7 @@ def extract_features(
         for rec in frames:
             cached = None
             if cache is not None:
-                paths[rec] = cache.path(key, recordings[rec], str(getattr(enc, "input_key", "")))
+                paths[rec] = cache.path(key, recordings[rec], uses_rest_depth(enc.input_key, points))
                 cached = cache.load(paths[rec], len(recordings[rec]), dim)
             full[rec] = (
                 cached if cached is not None else np.full((len(recordings[rec]), dim), np.nan, np.float32)

@@ -25,12 +25,15 @@ class PointCloudSpec:
     n: int = 2048
     sampling: str = "stride"
     centring: str = "reference"
+    #: a 4th per-point channel: displacement along the view ray from the rest depth (cm); derived from the
+    #: points encoder (pointnet ``displacement: true``), never written in data YAML
+    displacement: bool = False
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any] | None) -> PointCloudSpec:
         """Build from the ``data.points`` config node, naming a bad key."""
         cfg = dict(cfg or {})
-        unknown = set(cfg) - {"n", "sampling", "centring"}
+        unknown = set(cfg) - {"n", "sampling", "centring", "displacement"}
         if unknown:
             raise ValueError(f"data.points: unknown key(s) {sorted(unknown)}; valid: n, sampling, centring")
         return cls(**cfg)
@@ -43,7 +46,7 @@ def frame_inputs(
 
     rgb → uint8 [n, 3, H, W]; depth → float32 [n, 1, h, w] metres; deformation → float32 [n, 2, h, w]
     (depth − rest depth in metres, validity); indentation → float32 [n, tools] metres (data/contact.py);
-    points → float32 [n, P, 3]; state → float32 [n, S].
+    points → float32 [n, P, 3] ([n, P, 4] with displacement); state → float32 [n, S].
     """
     frames = np.asarray(frames, dtype=np.int64)
     out: dict[str, np.ndarray] = {}
@@ -60,6 +63,7 @@ def frame_inputs(
                 n_points=points.n,
                 sampling=points.sampling,
                 centring=points.centring,
+                rest_depth_raw=_rest_depth(recording) if points.displacement else None,
             ).astype(np.float32)
         elif key == "deformation":
             out["deformation"] = deformation_inputs(recording, frames)
@@ -74,6 +78,15 @@ def frame_inputs(
         else:
             raise ValueError(f"unknown modality '{key}'")
     return out
+
+
+def _rest_depth(recording: Recording) -> np.ndarray:
+    if recording.rest_depth is None:
+        raise ValueError(
+            f"recording '{recording.name}' has no rest depth, but the points encoder asks for displacement "
+            "(the data module fits it from the training frames)"
+        )
+    return recording.rest_depth
 
 
 def needed_frames(

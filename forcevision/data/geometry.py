@@ -166,7 +166,7 @@ def sample_points(
     rng: np.random.Generator | int | None = None,
     start: int = 0,
 ) -> np.ndarray:
-    """Down-sample points [P, 3] or [T, P, 3] to [..., n, 3], after excluding invalid points.
+    """Down-sample points [P, C] or [T, P, C] (x, y, z first) to [..., n, C], after excluding invalid points.
 
     ``"stride"`` takes every (valid count / n)-th valid point (the reference scheme; with fewer valid
     points than n some repeat, deterministically); ``"random"`` draws n valid points with a seeded
@@ -178,8 +178,10 @@ def sample_points(
     if method not in SAMPLING_METHODS:
         raise ValueError(f"unknown sampling method {method!r}; expected one of {', '.join(SAMPLING_METHODS)}")
     pts = np.asarray(points)
-    if pts.ndim not in (2, 3) or pts.shape[-1] != 3:
-        raise ValueError(f"points must be [P, 3] or [T, P, 3], got shape {pts.shape}")
+    if pts.ndim not in (2, 3) or pts.shape[-1] < 3:
+        raise ValueError(
+            f"points must be [P, 3] or [T, P, 3] (extra per-point channels after x, y, z), got shape {pts.shape}"
+        )
     mask = valid_points_mask(pts) if valid_mask is None else np.asarray(valid_mask, dtype=bool)
     if mask.shape != pts.shape[:-1]:
         raise ValueError(f"valid_mask shape {mask.shape} does not match points {pts.shape[:-1]}")
@@ -199,22 +201,34 @@ def depth_frames_to_points(
     sampling: str = "stride",
     centring: str = "reference",
     rng: np.random.Generator | int | None = None,
+    rest_depth_raw: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Raw depth frames (e.g. uint16 [T, h, w], 0 = invalid) → normalised, sampled float32 clouds [T, n, 3]."""
+    """Raw depth frames (e.g. uint16 [T, h, w], 0 = invalid) → normalised, sampled float32 clouds [T, n, 3].
+
+    With ``rest_depth_raw`` ([h, w], same units) each point also carries its displacement along the view
+    ray, depth − rest depth in centimetres (0 where the rest depth is invalid): clouds [T, n, 4].
+    """
     raw = np.asarray(depth_raw)
     if raw.ndim == 2:
         raw = raw[None]
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(0 if rng is None else rng)
-    out = np.empty((len(raw), n_points, 3), dtype=np.float32)
+    channels = 3 if rest_depth_raw is None else 4
+    out = np.empty((len(raw), n_points, channels), dtype=np.float32)
     chunk = 64  # bounds memory: the full float64 clouds of 700 frames would take ~380 MB
     for start in range(0, len(raw), chunk):
-        pts = depth_to_points(raw[start : start + chunk].astype(np.float64) * depth_scale, intrinsics)
+        block = raw[start : start + chunk].astype(np.float64)
+        pts = depth_to_points(block * depth_scale, intrinsics)
         mask = valid_points_mask(pts)
+        if rest_depth_raw is not None:
+            rest = np.asarray(rest_depth_raw, dtype=np.float64)[None]
+            disp = np.where((block > 0) & (rest > 0), (block - rest) * depth_scale * 100.0, 0.0)
+            pts = np.concatenate([pts, disp.reshape(len(block), -1, 1)], axis=-1)
         if centring == "per_frame":
             # the centre is the mean of all valid points of the frame, not of the sampled subset
-            pts = normalise_points(pts, centring=centring, valid_mask=mask)
+            pts[..., :3] = normalise_points(pts[..., :3], centring=centring, valid_mask=mask)
             out[start : start + chunk] = sample_points(pts, n_points, sampling, valid_mask=mask, rng=gen)
         else:
             sampled = sample_points(pts, n_points, sampling, valid_mask=mask, rng=gen)
-            out[start : start + chunk] = normalise_points(sampled, centring=centring)
+            sampled[..., :3] = normalise_points(sampled[..., :3], centring=centring)
+            out[start : start + chunk] = sampled
     return out

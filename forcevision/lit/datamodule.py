@@ -104,7 +104,9 @@ class ForceDataModule(L.LightningDataModule):
     def _fit_rest_depths(self) -> None:
         """Deformation inputs: each recording's rest depth from its training frames (no labels read)."""
         self.rest_sources: dict[str, str] = {}
-        if {"deformation", "indentation"} & set(self.keys):
+        if {"deformation", "indentation"} & set(self.keys) or (
+            "points" in self.keys and self.points.displacement
+        ):
             self.rest_sources = fit_rest_depths(self.recordings, self.training_frames())
 
     def targets(self, split: str) -> np.ndarray:

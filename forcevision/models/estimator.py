@@ -90,6 +90,15 @@ class ForceEstimator(nn.Module):
         return {enc.input_key for enc in self.encoders.values()}
 
     @property
+    def points_displacement(self) -> bool:
+        """Whether a points encoder reads a displacement channel (then the clouds carry one)."""
+        return any(
+            bool(getattr(enc, "displacement", False))
+            for enc in self.encoders.values()
+            if enc.input_key == "points"
+        )
+
+    @property
     def lookbehind(self) -> int:
         """Past frames the head's window needs."""
         return int(self.temporal.lookbehind)

@@ -122,3 +122,41 @@ def test_depth_cnn_reads_deformation_when_asked():
         enc(torch.zeros(3, 1, 40, 40))
     with pytest.raises(Exception, match="unknown input 'rgb'"):
         ENCODERS.build({"name": "depth_cnn", "input": "rgb"}, config_key="x")
+
+
+def test_points_carry_their_displacement_from_the_rest_depth():
+    from forcevision.data.geometry import depth_frames_to_points
+
+    rng = np.random.default_rng(0)
+    depth = rng.integers(600, 900, size=(3, 20, 20)).astype(np.uint16)
+    depth[0, 0, :5] = 0  # invalid pixels are never sampled
+    rest = np.full((20, 20), 750, np.uint16)
+    rest[5] = 0  # an invalid rest row: displacement 0 there
+    k = Intrinsics(300.0, 300.0, 10.0, 10.0)
+    plain = depth_frames_to_points(depth, 0.001, k, n_points=64)
+    with_disp = depth_frames_to_points(depth, 0.001, k, n_points=64, rest_depth_raw=rest)
+    assert plain.shape == (3, 64, 3) and with_disp.shape == (3, 64, 4)
+    np.testing.assert_array_equal(with_disp[..., :3], plain)  # same points, same normalisation
+    # back out each sampled point's depth (z) to check its displacement channel, in cm
+    z_m = with_disp[..., 2] * 0.40638 + 0.775189828051  # the reference normalisation undone
+    assert np.all(np.abs(with_disp[..., 3]) <= (900 - 600) / 10 + 1e-3)
+    expected = (np.round(z_m * 1000) - 750) / 10.0
+    valid_rest = with_disp[..., 3] != 0
+    np.testing.assert_allclose(with_disp[..., 3][valid_rest], expected[valid_rest], atol=1e-3)
+
+
+def test_pointnet_with_displacement_reads_four_channels_and_the_data_follow(compose):
+    from forcevision.train import prepare
+
+    enc = ENCODERS.build({"name": "pointnet", "displacement": True, "out_dim": 32}, config_key="x")
+    assert enc.in_channels == 4 and enc.eval()(torch.randn(2, 128, 4)).shape == (2, 32)
+    with pytest.raises(ValueError, match=r"expected points \[N, P, 4\] \(x, y, z, displacement\)"):
+        enc(torch.randn(2, 128, 3))
+    cfg = compose(
+        ["experiment=pc_tcn_liver", "debug=fast", "model/encoder@model.encoders.points=pointnet_displacement"]
+    )
+    module, dm = prepare(cfg)
+    assert dm.points.displacement and module.hparams.points["displacement"] is True  # derived, not written
+    assert set(dm.rest_sources.values()) == {"train"}
+    batch = dm.dataset("train")[0]
+    assert batch["features"]["points"].shape[-1] == module.estimator.out_dims["points"]

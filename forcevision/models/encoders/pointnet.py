@@ -64,12 +64,17 @@ class PointNetEncoder(FreezableMixin, Encoder):
         transforms: bool = True,
         freeze: bool = False,
         weights_path: str | None = None,
+        displacement: bool = False,
     ) -> None:
         super().__init__()
         self.out_dim = int(out_dim)
         self.transforms = transforms
+        #: a 4th point channel, the displacement along the view ray from the rest depth (tissue pushed in);
+        #: the data module derives ``data.points.displacement`` from it
+        self.displacement = bool(displacement)
+        self.in_channels = 4 if self.displacement else 3
         self.input_tnet = TNet(3) if transforms else None
-        self.mlp1 = _shared_mlp([3, 64, 64])
+        self.mlp1 = _shared_mlp([self.in_channels, 64, 64])
         self.feature_tnet = TNet(64) if transforms else None
         self.mlp2 = _shared_mlp([64, 64, 128, 1024])
         self.fc = nn.Sequential(nn.Linear(1024, self.out_dim), nn.ReLU(inplace=True))
@@ -82,11 +87,15 @@ class PointNetEncoder(FreezableMixin, Encoder):
             freeze_module(self)
 
     def forward(self, x: Tensor) -> Tensor:
-        if x.ndim != 3 or x.shape[-1] != 3:
-            raise ValueError(f"pointnet: expected points [N, P, 3], got shape {tuple(x.shape)}")
-        x = x.float().transpose(1, 2)  # [N, 3, P]
-        if self.input_tnet is not None:
-            x = torch.bmm(self.input_tnet(x).transpose(1, 2), x)  # points @ A
+        if x.ndim != 3 or x.shape[-1] != self.in_channels:
+            raise ValueError(
+                f"pointnet: expected points [N, P, {self.in_channels}]"
+                f"{' (x, y, z, displacement)' if self.displacement else ''}, got shape {tuple(x.shape)}"
+            )
+        x = x.float().transpose(1, 2)  # [N, C, P]
+        if self.input_tnet is not None:  # the spatial transform acts on x, y, z only
+            xyz = torch.bmm(self.input_tnet(x[:, :3]).transpose(1, 2), x[:, :3])  # points @ A
+            x = torch.cat([xyz, x[:, 3:]], dim=1)
         x = self.mlp1(x)
         if self.feature_tnet is not None:
             a = self.feature_tnet(x)
