@@ -12,6 +12,7 @@ from torch.utils.data import DataLoader
 from forcevision.data.clips import ClipDataset, collate_clips
 from forcevision.data.datasets import WindowDataset, collate_windows
 from forcevision.data.deformation import fit_rest_depths
+from forcevision.data.features import uses_rest_depth
 from forcevision.data.frames import PointCloudSpec, needed_frames
 from forcevision.data.loading import load_recordings
 from forcevision.data.recording import Recording
@@ -102,11 +103,9 @@ class ForceDataModule(L.LightningDataModule):
         self._fit_rest_depths()
 
     def _fit_rest_depths(self) -> None:
-        """Deformation inputs: each recording's rest depth from its training frames (no labels read)."""
+        """Inputs read from the rest depth: each recording's, from its training frames (no labels read)."""
         self.rest_sources: dict[str, str] = {}
-        if {"deformation", "indentation"} & set(self.keys) or (
-            "points" in self.keys and self.points.displacement
-        ):
+        if any(uses_rest_depth(key, self.points) for key in self.keys):
             self.rest_sources = fit_rest_depths(self.recordings, self.training_frames())
 
     def targets(self, split: str) -> np.ndarray:
