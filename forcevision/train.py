@@ -18,6 +18,7 @@ from forcevision import discovery
 from forcevision.baselines import median_predictions, nearest_frame_predictions
 from forcevision.config import to_container
 from forcevision.data.features import FeatureCache, canonical_precision, extract_features, feature_statistics
+from forcevision.data.windows import evenly_spaced
 from forcevision.finetune import finetune_encoders, per_frame_targets
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
@@ -143,11 +144,7 @@ def spread_sample(frames: dict[int, np.ndarray], at_most: int) -> dict[int, np.n
     total = sum(len(v) for v in frames.values())
     if total <= at_most:
         return frames
-    out = {}
-    for rec, idx in frames.items():
-        k = max(1, round(len(idx) * at_most / total))
-        out[rec] = idx[np.linspace(0, len(idx) - 1, k).round().astype(np.int64)]
-    return out
+    return {rec: evenly_spaced(idx, round(len(idx) * at_most / total)) for rec, idx in frames.items()}
 
 
 def serve_features(
@@ -350,7 +347,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     }
     metrics["train_mode"] = str(cfg.train_mode)
     metrics["extract_precision"] = str(module.hparams.extract_precision)
-    if getattr(dm, "rest_sources", None):
+    if dm.rest_sources:
         metrics["rest_depth"] = dict(dm.rest_sources)
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
     figures = write_figures(out_dir, metrics, rows, list(trainer.loggers))

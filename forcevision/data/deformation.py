@@ -10,13 +10,15 @@ instruments and dimples occupy any one pixel for a minority of the frames, so th
 from __future__ import annotations
 
 import hashlib
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
 
 from forcevision.data.recording import Recording
+from forcevision.data.windows import evenly_spaced
 
-__all__ = ["REST_INPUTS", "deformation_inputs", "estimate_rest_depth", "fit_rest_depths"]
+__all__ = ["REST_INPUTS", "deformation_inputs", "estimate_rest_depth", "fit_rest_depths", "rest_fingerprint"]
 
 #: modalities computed from a recording's rest depth (their cached features are keyed by it too)
 REST_INPUTS = ("deformation", "indentation")
@@ -38,16 +40,11 @@ def estimate_rest_depth(
     idx = np.arange(len(depth)) if frames is None else np.unique(np.asarray(frames, dtype=np.int64))
     if len(idx) == 0:
         raise ValueError("rest depth: no frames to estimate it from")
-    if len(idx) > max_frames:
-        idx = idx[np.linspace(0, len(idx) - 1, max_frames).round().astype(np.int64)]
-    stack = depth[idx].astype(np.float32)
+    stack = depth[evenly_spaced(idx, max_frames)].astype(np.float32)
     stack[stack <= 0] = np.nan
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels → NaN → 0 below
-            rest = np.nanmedian(stack, axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels → NaN → 0 below
+        rest = np.nanmedian(stack, axis=0)
     rest = np.nan_to_num(rest, nan=0.0)
     if np.issubdtype(depth.dtype, np.integer):
         return np.round(rest).astype(depth.dtype)

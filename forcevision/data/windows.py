@@ -45,3 +45,11 @@ def window_indices(target: int | np.ndarray, lookbehind: int, lookahead: int) ->
     offsets = np.arange(-lookbehind, lookahead + 1, dtype=np.int64)
     t = np.asarray(target, dtype=np.int64)
     return t[..., None] + offsets
+
+
+def evenly_spaced(indices: np.ndarray, at_most: int) -> np.ndarray:
+    """At most ``at_most`` of ``indices``, evenly spaced from the first to the last (all if fewer)."""
+    indices = np.asarray(indices)
+    if len(indices) <= at_most:
+        return indices
+    return indices[np.linspace(0, len(indices) - 1, max(1, at_most)).round().astype(np.int64)]

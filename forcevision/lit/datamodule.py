@@ -61,6 +61,8 @@ class ForceDataModule(L.LightningDataModule):
         self._recordings = list(recordings) if recordings is not None else None
         self.splits: dict[str, list[tuple[int, np.ndarray]]] = {}
         self.features: list[dict[str, np.ndarray]] | None = None
+        #: where each recording's rest depth came from (train | all), when an input needs one
+        self.rest_sources: dict[str, str] = {}
         self.clip_centres = clip_centres  # end-to-end: clips with this many centres instead of windows
 
     # -- set-up -------------------------------------------------------------------------------
@@ -104,7 +106,7 @@ class ForceDataModule(L.LightningDataModule):
 
     def _fit_rest_depths(self) -> None:
         """Inputs read from the rest depth: each recording's, from its training frames (no labels read)."""
-        self.rest_sources: dict[str, str] = {}
+        self.rest_sources = {}
         if any(uses_rest_depth(key, self.points) for key in self.keys):
             self.rest_sources = fit_rest_depths(self.recordings, self.training_frames())
 

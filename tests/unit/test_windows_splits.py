@@ -250,3 +250,12 @@ def test_every_head_gets_the_same_blocked_split_with_the_default_margin():
     )
     for s in ("train", "val", "test"):
         assert [t.tolist() for _, t in single[s]] == [t.tolist() for _, t in tcn[s]]
+
+
+def test_evenly_spaced_keeps_the_ends_and_at_most_the_count():
+    from forcevision.data.windows import evenly_spaced
+
+    idx = np.arange(10, 110)
+    picked = evenly_spaced(idx, 5)
+    assert picked.tolist() == [10, 35, 60, 84, 109]
+    assert evenly_spaced(idx[:3], 5).tolist() == [10, 11, 12]
