@@ -19,7 +19,8 @@ import torch
 os.environ.setdefault("FORCEVISION_OFFLINE", "1")
 warnings.filterwarnings("ignore")
 
-from forcevision.data.frames import PointCloudSpec, frame_inputs, needed_frames  # noqa: E402
+from forcevision.data.frames import PointCloudSpec, frame_inputs  # noqa: E402
+from forcevision.data.windows import WindowSpec  # noqa: E402
 from forcevision.models.estimator import ForceEstimator  # noqa: E402
 from forcevision.synth.generate import generate_recordings  # noqa: E402
 
@@ -49,7 +50,7 @@ def main() -> None:
     rec = generate_recordings("liver", n_recordings=1, frames=args.windows + 14 + 2, seed=0)[0]
     est = ForceEstimator(**RPCTCN).eval()
     targets = np.arange(7, 7 + args.windows)
-    frames = needed_frames([(0, targets)], 7, 7)[0]
+    frames = WindowSpec(7, 7).frames_needed([(0, targets)])[0]
     spec = PointCloudSpec()
 
     def encode(frame_idx: np.ndarray, precision: str) -> None:

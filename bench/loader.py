@@ -30,6 +30,7 @@ warnings.filterwarnings("ignore")
 from forcevision.data.datasets import WindowDataset, collate_windows  # noqa: E402
 from forcevision.data.frames import PointCloudSpec  # noqa: E402
 from forcevision.data.recording import Intrinsics, Recording  # noqa: E402
+from forcevision.data.windows import WindowSpec  # noqa: E402
 
 SHARED_SAMPLE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "gao2018-liver-1-1"
 RPCTCN = {
@@ -90,14 +91,16 @@ def _windows_per_s(loader: DataLoader, batches: int, repeats: int) -> float:
 def raw_rate(rec: Recording, batch: int, batches: int, repeats: int) -> float:
     """(a) windows/s from raw frames: rgb + 2048 stride-sampled points per frame, 15-frame windows."""
     targets = [(0, np.arange(LOOK, len(rec) - LOOK))]
-    ds = WindowDataset([rec], targets, LOOK, LOOK, keys=("rgb", "points"), points=PointCloudSpec(n=2048))
+    ds = WindowDataset(
+        [rec], targets, WindowSpec(LOOK, LOOK), keys=("rgb", "points"), points=PointCloudSpec(n=2048)
+    )
     return _windows_per_s(DataLoader(ds, batch_size=batch, shuffle=True), batches, repeats)
 
 
 def cache_dataset(rec: Recording, features: dict[str, np.ndarray]) -> WindowDataset:
     """Windows of every full target of ``rec`` served from cached features."""
     targets = [(0, np.arange(LOOK, len(rec) - LOOK))]
-    return WindowDataset([rec], targets, LOOK, LOOK, features=[features])
+    return WindowDataset([rec], targets, WindowSpec(LOOK, LOOK), features=[features])
 
 
 def cache_rate(ds: WindowDataset, batch: int, batches: int, repeats: int) -> float:

@@ -28,8 +28,9 @@ loss: mse            # mse | l1 | huber
 loss_weighting: none
 loss_weight_scale: 20.0   # newtons, for loss_weighting=magnitude
 normalise_target: true
-# evaluate the best checkpoint on val and test after fitting
-test: true
+# what the train function returns to Hydra (a sweeper minimises it): a validation metric, val/<key>;
+# test metrics are refused, so a sweep never selects on the test split
+optimized_metric: val/mae
 
 plugins:
   dirs: []           # extra plugin folders (the cwd's plugins/ and $FORCEVISION_PLUGIN_PATH are always searched)

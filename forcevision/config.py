@@ -8,7 +8,7 @@ name in ``conf/`` takes precedence (Hydra searches the file tree first).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
@@ -32,6 +32,40 @@ def register_component_configs() -> int:
             cs.store(group=registry.group, name=entry.name, node=node, provider="forcevision")
             count += 1
     return count
+
+
+#: the config key naming extra plugin folders (read from the command line before Hydra composes)
+PLUGIN_DIRS_KEY = "plugins.dirs"
+
+
+def plugin_dirs_from_overrides(overrides: Sequence[str]) -> list[str]:
+    """Folders named by ``plugins.dirs=[…]`` (or ``+``/``++``) among command-line overrides.
+
+    Read before composition, so that their components can be chosen as config-group options in the
+    same command line. Every value of a sweep (``plugins.dirs=[a],[b]``) counts.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    wanted = [o for o in overrides if o.lstrip("+~").split("=", 1)[0] == PLUGIN_DIRS_KEY and "=" in o]
+    if not wanted:
+        return []
+    dirs: list[str] = []
+    for override in OverridesParser.create().parse_overrides(wanted):
+        values = list(override.sweep_iterator()) if override.is_sweep_override() else [override.value()]
+        for value in values:
+            dirs.extend([str(v) for v in value] if isinstance(value, (list, tuple)) else [str(value)])
+    return dirs
+
+
+def prepare_composition(overrides: Sequence[str]) -> list[str]:
+    """Discover components (plugin folders on the command line included) and expose them as config
+    options: what every Hydra entry point runs once, before Hydra composes. Returns the extra folders."""
+    from forcevision import discovery
+
+    dirs = plugin_dirs_from_overrides(overrides)
+    discovery.discover(plugin_dirs=dirs)
+    register_component_configs()
+    return dirs
 
 
 def to_container(cfg: Any) -> Any:

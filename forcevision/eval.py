@@ -1,23 +1,27 @@
 """Evaluate a checkpoint on any data: ``python -m forcevision.eval ckpt_path=<file> data=... [data.split=all]``.
 
-Needs nothing but the checkpoint (component configs, normalisation statistics, point-cloud spec and
-weights are in it) and the data; writes metrics.json and predictions.csv like a training run.
+Needs nothing but the checkpoint (component configs, normalisation statistics, the training split's
+max |force|, point-cloud spec and weights are in it) and the data; writes metrics.json and
+predictions.csv like a training run. Percent-of-max and the per-bin edges use the checkpoint's training
+max, so the same checkpoint scores comparably on any data.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
-import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
 from forcevision.config import to_container
 from forcevision.data.features import canonical_precision
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
-from forcevision.outputs import atomic_write_text
+from forcevision.outputs import atomic_write_text, run_output_dir
+from forcevision.pipeline import evaluate, evaluation_trainer, serve_features
+from forcevision.reporting import baselines, write_figures, write_outputs
 
 
 def load_checkpoint(path: str | Path) -> ForceLitModule:
@@ -30,44 +34,28 @@ def load_checkpoint(path: str | Path) -> ForceLitModule:
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate ``cfg.ckpt_path`` on ``cfg.data``; return the metrics written to the run dir."""
-    from forcevision.train import (
-        baselines,
-        evaluate,
-        run_output_dir,
-        serve_features,
-        write_figures,
-        write_outputs,
-    )
-
     started = time.perf_counter()
     module = load_checkpoint(cfg.ckpt_path)
-    est = module.estimator
+    est, targets, provenance = module.estimator, module.targets, module.provenance
+    max_abs_force = targets.max_abs_force  # the training split's, from the checkpoint
     data_cfg = to_container(cfg.data)
-    data_cfg["points"] = dict(module.hparams.points or data_cfg.get("points") or {})  # as in training
-    dm = ForceDataModule(data_cfg, est.lookbehind, est.lookahead, est.input_keys)
+    data_cfg["points"] = dict(provenance["points"] or data_cfg.get("points") or {})  # as in training
+    dm = ForceDataModule(data_cfg, est.lookbehind, est.lookahead, est.input_keys, max_abs_force=max_abs_force)
     dm.setup()
-    precision = cfg.extract.get("precision") or module.hparams.get("extract_precision", "32")
-    serve_features(est, dm, cfg, dm.eval_splits, precision=str(precision))
-    bin_width = float(cfg.metrics.bin_width or module.hparams.bin_width)
-    module.max_abs_force = dm.max_abs_force  # percent-of-max of the evaluated data
-    module.hparams["bin_width"] = bin_width
-    trainer = L.Trainer(
-        accelerator=str(cfg.accelerator),
-        devices=1,
-        logger=False,
-        enable_checkpointing=False,
-        enable_model_summary=False,
-    )
-    results, rows = evaluate(trainer, module, dm)
+    precision = canonical_precision(cfg.extract.get("precision") or provenance["extract_precision"])
+    extract = {**to_container(cfg.extract), "precision": precision}
+    dm, _ = serve_features(est, dm, extract, cfg.paths.cache_dir, dm.eval_splits)
+    bin_width = float(cfg.metrics.bin_width or targets.bin_width)
+    results, rows = evaluate(evaluation_trainer(str(cfg.accelerator)), module, dm, max_abs_force, bin_width)
     out_dir = run_output_dir(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     metrics: dict[str, Any] = dict(results)
-    metrics["baselines"] = baselines(dm, bin_width, train_median=module.hparams.get("train_median"))
-    metrics["pretrained"] = dict(module.hparams.pretrained or {})
-    metrics["max_abs_force"] = dm.max_abs_force
+    metrics["baselines"] = baselines(dm, max_abs_force, bin_width, train_median=targets.median)
+    metrics["pretrained"] = dict(provenance["pretrained"] or {})
+    metrics["max_abs_force"] = max_abs_force
     metrics["checkpoint"] = str(Path(cfg.ckpt_path).resolve())
-    metrics["extract_precision"] = canonical_precision(precision)
+    metrics["extract_precision"] = precision
     metrics["model"] = to_container(module.hparams.model)
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
     write_outputs(out_dir, metrics, rows, **write_figures(out_dir, metrics, rows))
@@ -75,13 +63,13 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 
 
 def main() -> None:
-    """Console entry (Hydra, config ``conf/eval.yaml``)."""
+    """Console entry (Hydra, config ``conf/eval.yaml``); plugins are discovered before composition."""
     import hydra
 
-    from forcevision import discovery
+    from forcevision.config import prepare_composition
     from forcevision.paths import config_dir
 
-    discovery.discover()
+    prepare_composition(sys.argv[1:])
     hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")(run)()
 
 

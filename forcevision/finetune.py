@@ -24,6 +24,7 @@ from forcevision.data.datasets import FrameDataset
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Recording
 from forcevision.models.base import Encoder
+from forcevision.models.weights import set_frozen
 
 __all__ = ["FrameRegression", "finetune_encoders", "per_frame_targets"]
 
@@ -85,12 +86,6 @@ class FrameRegression(L.LightningModule):
         return torch.optim.Adam(params, lr=self.lr, weight_decay=self.weight_decay)
 
 
-def _unfreeze(encoder: nn.Module) -> None:
-    encoder.requires_grad_(True)
-    if hasattr(encoder, "frozen"):
-        encoder.frozen = False
-
-
 def finetune_encoders(
     encoders: Mapping[str, Encoder],
     recordings: Sequence[Recording],
@@ -124,7 +119,7 @@ def finetune_encoders(
         if not any(True for _ in enc.parameters()):
             log.info("finetune: encoder slot %s has no parameters; nothing to fine-tune", slot)
             continue
-        _unfreeze(enc)
+        set_frozen(enc, False)
         module = FrameRegression(enc, lr, weight_decay, float(forces.mean()), float(forces.std()))
 
         def loader(frames: dict[int, np.ndarray], shuffle: bool, key: str = enc.input_key) -> DataLoader:
@@ -157,10 +152,7 @@ def finetune_encoders(
             if has_val and best.best_model_path:
                 state = torch.load(best.best_model_path, map_location="cpu", weights_only=True)["state_dict"]
                 module.load_state_dict(state)
-        enc.cpu().requires_grad_(False)
-        if hasattr(enc, "frozen"):
-            enc.frozen = True
-        enc.eval()
+        set_frozen(enc.cpu())
         summary[slot] = {
             "best_val_mae": float(best.best_model_score)
             if has_val and best.best_model_score is not None

@@ -1,8 +1,11 @@
-"""Ingest a raw recording into the store: ``python -m forcevision.ingest format=… source=… out=…``."""
+"""Ingest a raw recording into the store: ``python -m forcevision.ingest format=… source=… out=…``.
+
+The command line is a Hydra app on ``conf/ingest.yaml`` (its options, defaults and meanings; ``--help``
+lists them); :func:`ingest` is the same from Python.
+"""
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -10,10 +13,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from omegaconf import DictConfig, OmegaConf
 
 from forcevision.data.recording import Recording
 from forcevision.data.store import write_store
 from forcevision.data.sync import SyncReport, apply_rebias
+from forcevision.hydra_app import drop_unset, run_app
 
 INGEST_FORMATS = ("gao2018", "folder", "video", "rosbag")
 OPTIONS = (
@@ -28,13 +33,6 @@ OPTIONS = (
     "topics",
     "stamp",
     "intrinsics",
-)
-USAGE = (
-    "usage: python -m forcevision.ingest format=gao2018|folder|video|rosbag source=PATH out=PATH "
-    "[sync.method=nearest|linear] [sync.tolerance_ms=10] [on_error=raise|skip] "
-    "[rebias.rest_frames=N | rebias.value=[x,y,z]] [name=…] [view=…] [specimen=…] [video=FILE]\n"
-    "  rosbag: topics.rgb=T topics.depth=T topics.force=T [topics.camera_info=T] [stamp=header|bag] "
-    "[intrinsics.fx=… intrinsics.fy=… intrinsics.cx=… intrinsics.cy=…]"
 )
 
 
@@ -199,32 +197,16 @@ def ingest(format: str, source: str | Path, out: str | Path, **options: Any) -> 
     return out, summary
 
 
-def parse_argv(argv: Sequence[str]) -> dict[str, Any]:
-    """``key=value`` / ``a.b=value`` arguments (Hydra-like) into a nested dict, values YAML-typed."""
-    from omegaconf import OmegaConf
-
-    bad = [a for a in argv if "=" not in a or a.startswith("=")]
-    if bad:
-        raise ValueError(f"arguments must be key=value, got {bad}\n{USAGE}")
-    return OmegaConf.to_container(OmegaConf.from_dotlist(list(argv)), resolve=True)  # type: ignore[return-value]
+def run(cfg: DictConfig) -> int:
+    """Hydra task: :func:`ingest` with the composed options (those left at null are not passed)."""
+    opts = drop_unset(OmegaConf.to_container(cfg, resolve=True))
+    ingest(str(opts.pop("format")), str(opts.pop("source")), str(opts.pop("out")), **opts)
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """CLI entry point: parse key=value arguments and run :func:`ingest`."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    if not args or args[0] in ("-h", "--help"):
-        print(USAGE)
-        return 0 if args else 2
-    try:
-        opts = parse_argv(args)
-        missing = [k for k in ("format", "source", "out") if k not in opts]
-        if missing:
-            raise ValueError(f"missing {', '.join(missing)}\n{USAGE}")
-        ingest(str(opts.pop("format")), str(opts.pop("source")), str(opts.pop("out")), **opts)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"ingest failed: {exc}", file=sys.stderr)
-        return 1
-    return 0
+    """CLI entry point (Hydra, ``conf/ingest.yaml``); ``argv`` defaults to ``sys.argv[1:]``; the exit code."""
+    return run_app("ingest", run, argv)
 
 
 if __name__ == "__main__":

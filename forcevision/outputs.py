@@ -28,6 +28,14 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     return path
 
 
+def run_output_dir(cfg: Any) -> Path:
+    """The run's output folder: Hydra's ``paths.output_dir``, or ``cfg.output_dir`` outside a Hydra run."""
+    try:
+        return Path(cfg.paths.output_dir)
+    except Exception:  # noqa: BLE001 - outside a Hydra run (e.g. compose() in tests) the resolver fails
+        return Path(cfg.get("output_dir", "outputs/run"))
+
+
 def json_safe(value: Any) -> Any:
     """``value`` with numpy scalars as Python numbers and non-finite floats as None (strict JSON)."""
     if isinstance(value, float) and not math.isfinite(value):

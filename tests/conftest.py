@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,8 @@ LIVER_SAMPLE = SHARED / "data" / "gao2018-liver-1-1"
 
 # tests never reach the network: pretrained weights resolve offline (auto → random init, with a warning)
 os.environ.setdefault("FORCEVISION_OFFLINE", "1")
+# entry points run without hydra.run.dir (ingest, synth, ablation) write their run folders here, not in the cwd
+os.environ.setdefault("FORCEVISION_OUTPUTS", tempfile.mkdtemp(prefix="forcevision-test-outputs-"))
 
 
 def compose_train(overrides: list[str], output_dir: Path, config_name: str = "train"):

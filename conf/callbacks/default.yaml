@@ -15,3 +15,5 @@ early_stopping:
 learning_curves:
   _target_: forcevision.lit.callbacks.LearningCurves
   dirpath: ${paths.output_dir}
+  score_splits: []   # extra splits scored every epoch, opt-in (e.g. [test] for the paper's Fig. 5C/D);
+                     # train and val MAE are always kept. Model selection uses val only

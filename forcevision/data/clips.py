@@ -15,6 +15,7 @@ from torch.utils.data import Dataset
 
 from forcevision.data.frames import PointCloudSpec, frame_inputs
 from forcevision.data.recording import Recording
+from forcevision.data.windows import WindowSpec
 
 
 def consecutive_runs(frames: np.ndarray) -> list[np.ndarray]:
@@ -27,22 +28,23 @@ def consecutive_runs(frames: np.ndarray) -> list[np.ndarray]:
 
 
 class ClipDataset(Dataset):
-    """One item per clip: inputs of ``[c + lookbehind + lookahead]`` frames and the forces of its c centres."""
+    """One item per clip: inputs of ``[c + spec.length - 1]`` frames and the forces of its c centres."""
 
     def __init__(
         self,
         recordings: Sequence[Recording],
         targets: Sequence[tuple[int, np.ndarray]],
-        lookbehind: int,
-        lookahead: int,
+        spec: WindowSpec,
         centres: int,
         keys: Sequence[str],
         points: PointCloudSpec | None = None,
     ) -> None:
         if centres < 1:
             raise ValueError(f"data.clip_centres must be ≥ 1, got {centres}")
+        for rec, tgt in targets:  # every target: a window before frame 0 would wrap around silently
+            spec.check_targets(tgt, len(recordings[rec]), recordings[rec].name)
         self.recordings = recordings
-        self.lookbehind, self.lookahead = lookbehind, lookahead
+        self.spec = spec
         self.keys = tuple(sorted(keys))
         self.points = points or PointCloudSpec()
         self.clips: list[tuple[int, np.ndarray]] = []
@@ -57,11 +59,11 @@ class ClipDataset(Dataset):
     def __getitem__(self, i: int) -> dict[str, Any]:
         rec, centres = self.clips[i]
         recording = self.recordings[rec]
-        frames = np.arange(centres[0] - self.lookbehind, centres[-1] + self.lookahead + 1)
+        frames = self.spec.span(int(centres[0]), int(centres[-1]))
         item: dict[str, Any] = {
             k: torch.from_numpy(v) for k, v in frame_inputs(recording, frames, self.keys, self.points).items()
         }
-        item["force"] = torch.from_numpy(recording.target[centres].astype(np.float32))
+        item["force"] = torch.from_numpy(recording.target[centres])  # a gather of the cached column
         item["frame"] = torch.from_numpy(centres.astype(np.int64))
         item["t"] = torch.from_numpy(recording.t[centres].astype(np.int64))
         item["recording"] = rec

@@ -12,6 +12,7 @@ from torch.utils.data import Dataset
 
 from forcevision.data.frames import PointCloudSpec, frame_inputs
 from forcevision.data.recording import Recording
+from forcevision.data.windows import WindowSpec
 
 #: raw-frame items read between releases of a memory-mapped store's pages (bounds RSS, see release_pages)
 RELEASE_EVERY = 64
@@ -88,23 +89,20 @@ class WindowDataset(Dataset):
         self,
         recordings: Sequence[Recording],
         targets: Sequence[tuple[int, np.ndarray]],
-        lookbehind: int,
-        lookahead: int,
+        spec: WindowSpec,
         keys: Sequence[str] = (),
         points: PointCloudSpec | None = None,
         features: Sequence[dict[str, np.ndarray]] | None = None,
     ) -> None:
+        for rec, tgt in targets:  # every target, not just the ends: a bad one would wrap around silently
+            spec.check_targets(tgt, len(recordings[rec]), recordings[rec].name)
         self.recordings = recordings
-        self.offsets = np.arange(-lookbehind, lookahead + 1)
+        self.spec = spec
         self.keys = tuple(sorted(keys))
         self.points = points or PointCloudSpec()
         self.features = features
         self._pages = _PageReleaser()
         self.items = [(rec, int(f)) for rec, tgt in targets for f in tgt]
-        for rec, f in self.items[:1] + self.items[-1:]:
-            n = len(recordings[rec])
-            if f - lookbehind < 0 or f + lookahead >= n:
-                raise ValueError(f"target frame {f} of '{recordings[rec].name}' has no full window")
 
     def __len__(self) -> int:
         return len(self.items)
@@ -112,9 +110,9 @@ class WindowDataset(Dataset):
     def __getitem__(self, i: int) -> dict[str, object]:
         rec, frame = self.items[i]
         recording = self.recordings[rec]
-        window = frame + self.offsets
+        window = self.spec.indices(frame)
         item: dict[str, object] = {
-            "force": torch.tensor(float(recording.target[frame])),
+            "force": torch.tensor(float(recording.target[frame])),  # the cached column, indexed (no copy)
             "recording": rec,
             "frame": frame,
             "t": int(recording.t[frame]),

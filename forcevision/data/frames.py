@@ -6,7 +6,7 @@ depth → normalised point cloud), shared by feature extraction, window datasets
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -87,14 +87,3 @@ def _rest_depth(recording: Recording) -> np.ndarray:
             "(the data module fits it from the training frames)"
         )
     return recording.rest_depth
-
-
-def needed_frames(
-    targets: Sequence[tuple[int, np.ndarray]], lookbehind: int, lookahead: int
-) -> dict[int, np.ndarray]:
-    """Every frame that any window of the given targets touches, per recording (sorted, unique)."""
-    offsets = np.arange(-lookbehind, lookahead + 1)
-    out: dict[int, list[np.ndarray]] = {}
-    for rec, tgt in targets:
-        out.setdefault(rec, []).append((np.asarray(tgt)[:, None] + offsets[None]).ravel())
-    return {rec: np.unique(np.concatenate(parts)) for rec, parts in out.items()}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,10 +53,32 @@ class Recording:
         if n == 0:
             raise ValueError(f"recording '{self.name}' has no frames")
 
+    def __setattr__(self, key: str, value: Any) -> None:
+        if key in _TARGET_SOURCES:  # replaced forces (or axis): the cached target column is stale
+            _TARGETS.pop(id(self), None)
+        super().__setattr__(key, value)
+
     def __len__(self) -> int:
         return len(self.force)
 
     @property
     def target(self) -> np.ndarray:
-        """The force component that models predict, float32 [T]."""
-        return self.force[:, self.force_axis].astype(np.float32)
+        """The force component that models predict, float32 [T], read-only.
+
+        Built once from ``force[:, force_axis]`` and cached (datasets index it per item; copying the column
+        per item would cost O(T) each, O(T²) per epoch); assigning ``force`` or ``force_axis`` rebuilds it.
+        """
+        cached = _TARGETS.get(id(self))
+        if cached is None:
+            cached = np.array(self.force[:, self.force_axis], dtype=np.float32)
+            cached.flags.writeable = False
+            _TARGETS[id(self)] = cached
+            weakref.finalize(self, _TARGETS.pop, id(self), None)
+        return cached
+
+
+#: Recording attributes the cached ``target`` column is derived from
+_TARGET_SOURCES = frozenset({"force", "force_axis"})
+#: cached target columns by id(recording), outside the instance so ``Recording(**rec.__dict__)`` still
+#: clones it; an entry goes when its recording is collected
+_TARGETS: dict[int, np.ndarray] = {}

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from forcevision.data.recording import Recording
-from forcevision.data.windows import WindowSpec, target_indices
+from forcevision.data.windows import WindowSpec
 
 SPLITS = ("train", "val", "test")
 METHODS = ("blocked", "random", "by_recording", "by_meta")
@@ -248,11 +248,12 @@ def split_recordings(
         given = [k for k, v in options.items() if v is not None]
         if given and method != owner:
             raise ValueError(f"data.split.{given[0]} is only used by method {owner!r}, not {method!r}")
-    # the default gap covers the longest window any head is scored with (2·margin + 1), so every head
+    # the default gap covers this head's window and the longest window any head is scored with
+    # (2·margin + 1, data.margin), so no window of one split shares a frame with another's and every head
     # of an ablation gets the same train/val/test frames
     g = max(spec.length - 1, 2 * margin) if gap is None else gap
     out: dict[str, list[tuple[int, np.ndarray]]] = {k: [] for k in SPLITS}
-    targets = [target_indices(len(rec), spec.lookbehind, spec.lookahead, margin) for rec in recordings]
+    targets = [spec.targets(len(rec), margin) for rec in recordings]
     if method in ("blocked", "random"):
         for i, rec in enumerate(recordings):
             if method == "blocked":

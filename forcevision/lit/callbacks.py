@@ -1,9 +1,10 @@
-"""Lightning callbacks: per-epoch learning curves (train, val and test MAE) for the paper's Fig. 5C/D."""
+"""Lightning callbacks: per-epoch learning curves (train and val MAE; other splits opt-in) for Fig. 5C/D."""
 
 from __future__ import annotations
 
 import csv
 import io
+from collections.abc import Sequence
 from pathlib import Path
 
 import lightning as L
@@ -13,35 +14,48 @@ from forcevision.outputs import atomic_write_text
 
 
 class LearningCurves(L.Callback):
-    """After each validation, score the test split too (cheap on cached features) and keep a curve.
+    """Keep train and val MAE after each validation; write ``<dirpath>/curves.csv``.
 
-    Model selection never looks at these test numbers: checkpoints and early stopping use val only.
-    The curve is written to ``<dirpath>/curves.csv`` (epoch, train_mae, val_mae, test_mae).
+    ``score_splits`` adds splits scored by this callback every ``every_n_epochs`` (e.g. ``[test]`` for the
+    paper's test-MAE-against-epoch figure). It is opt-in: a test curve in view invites tuning by eye, and
+    in end_to_end mode it re-encodes the split every epoch. Model selection never looks at these numbers:
+    checkpoints and early stopping use val only. Columns: ``epoch, train_mae, val_mae, <split>_mae…``.
     """
 
-    def __init__(self, dirpath: str, split: str = "test", every_n_epochs: int = 1) -> None:
+    def __init__(self, dirpath: str, score_splits: Sequence[str] = (), every_n_epochs: int = 1) -> None:
         self.path = Path(dirpath) / "curves.csv"
-        self.split = split
+        self.score_splits = tuple(str(s) for s in score_splits or ())
+        unknown = [s for s in self.score_splits if s not in ("train", "val", "test")]
+        if unknown:
+            raise ValueError(
+                f"callbacks.learning_curves.score_splits: unknown split '{unknown[0]}'; valid: train, val, test"
+            )
         self.every_n_epochs = max(1, int(every_n_epochs))
         self.rows: list[dict[str, float | int | None]] = []
 
     @torch.no_grad()
-    def _score(self, trainer: L.Trainer, module: L.LightningModule) -> float | None:
+    def _score(self, trainer: L.Trainer, module: L.LightningModule, split: str) -> float | None:
         dm = trainer.datamodule
-        if dm is None or not hasattr(dm, "loader") or not dm.splits.get(self.split):
+        if dm is None or not hasattr(dm, "loader") or not dm.splits.get(split):
             return None
-        total, count = 0.0, 0
         was_training = module.training
         module.eval()
-        try:
-            for batch in dm.loader(self.split):
-                batch = trainer.strategy.batch_to_device(batch)
-                pred_n, info = module._normalised(batch)
-                pred = pred_n * module.target_std + module.target_mean
-                total += float((pred - info["force"].float()).abs().sum())
-                count += int(pred.numel())
-        finally:
-            module.train(was_training)
+        # a DataLoader iterator draws its base seed from the global RNG: scoring must not shift the
+        # training's shuffles and dropout, so an opt-in curve leaves the trained model unchanged
+        with torch.random.fork_rng(devices=[]):
+            try:
+                return self._mean_error(trainer, module, dm.loader(split))
+            finally:
+                module.train(was_training)
+
+    @staticmethod
+    def _mean_error(trainer: L.Trainer, module: L.LightningModule, loader) -> float | None:
+        total, count = 0.0, 0
+        for batch in loader:
+            batch = trainer.strategy.batch_to_device(batch)
+            errors = module.absolute_errors(batch)
+            total += float(errors.sum())
+            count += int(errors.numel())
         return total / count if count else None
 
     def on_validation_epoch_end(self, trainer: L.Trainer, module: L.LightningModule) -> None:
@@ -52,17 +66,16 @@ class LearningCurves(L.Callback):
         def mae(metrics) -> float | None:
             return float(metrics["mae"].compute()) if metrics is not None and metrics.n else None
 
-        self.rows.append(
-            {
-                "epoch": trainer.current_epoch,
-                "train_mae": mae(getattr(module, "train_metrics", None)),
-                "val_mae": mae(getattr(module, "val_metrics", None)),
-                f"{self.split}_mae": self._score(trainer, module),
-            }
-        )
+        row: dict[str, float | int | None] = {
+            "epoch": trainer.current_epoch,
+            "train_mae": mae(getattr(module, "train_metrics", None)),
+            "val_mae": mae(getattr(module, "val_metrics", None)),
+        }
+        row.update({f"{split}_mae": self._score(trainer, module, split) for split in self.score_splits})
+        self.rows.append(row)
 
     def on_fit_end(self, trainer: L.Trainer, module: L.LightningModule) -> None:
-        if not self.rows or trainer.fast_dev_run:
+        if not self.rows or trainer.fast_dev_run or not trainer.is_global_zero:
             return
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=list(self.rows[0]), lineterminator="\n")

@@ -13,11 +13,11 @@ from forcevision.data.clips import ClipDataset, collate_clips
 from forcevision.data.datasets import WindowDataset, collate_windows
 from forcevision.data.deformation import fit_rest_depths
 from forcevision.data.features import uses_rest_depth
-from forcevision.data.frames import PointCloudSpec, needed_frames
+from forcevision.data.frames import PointCloudSpec
 from forcevision.data.loading import load_recordings
 from forcevision.data.recording import Recording
 from forcevision.data.splits import split_recordings
-from forcevision.data.windows import WindowSpec, target_indices
+from forcevision.data.windows import WindowSpec
 
 SPLITS = ("train", "val", "test")
 #: keys of the data.split config node: four common to all methods, then the held-out-recording options
@@ -38,8 +38,17 @@ SPLIT_KEYS = (
 class ForceDataModule(L.LightningDataModule):
     """Loads recordings once, splits their target frames, serves windows of frames or cached features.
 
-    The window (frames before and after each target) comes from the temporal head, so the data never
-    restates a model dimension.
+    The window (frames before and after each target, ``self.spec``) comes from the temporal head, so the
+    data never restates a model dimension. ``data.margin`` (optional override, default 0; documented
+    here only): at least that many frames at each end of a recording are never targets, whatever the
+    head's window (by default targets are limited only by the head's own window). A comparison of heads
+    with different windows passes the largest half-window (``++data.margin=<n>``, derived from the
+    compositions it compares, never written in data YAML) so every head is scored on the same frames;
+    the default blocked gap, max(window - 1, 2 * margin), covers it (data/splits.py).
+
+    ``max_abs_force`` (the percent-of-max divisor and per-bin range) is the largest |force| over the
+    training split's target frames; without training frames (``data.split=all``, evaluating a
+    checkpoint) it must be given: the checkpoint's training value.
     """
 
     def __init__(
@@ -50,6 +59,7 @@ class ForceDataModule(L.LightningDataModule):
         keys: Sequence[str],
         recordings: Sequence[Recording] | None = None,
         clip_centres: int | None = None,
+        max_abs_force: float | None = None,
     ) -> None:
         super().__init__()
         self.cfg = dict(data)
@@ -64,6 +74,7 @@ class ForceDataModule(L.LightningDataModule):
         #: where each recording's rest depth came from (train | all), when an input needs one
         self.rest_sources: dict[str, str] = {}
         self.clip_centres = clip_centres  # end-to-end: clips with this many centres instead of windows
+        self._max_abs_force = None if max_abs_force is None else float(max_abs_force)
 
     # -- set-up -------------------------------------------------------------------------------
     @property
@@ -78,11 +89,7 @@ class ForceDataModule(L.LightningDataModule):
         if self.splits:
             return
         if self.cfg.get("split") == "all":  # evaluation of every window of the given recordings
-            margin = int(self.cfg.get("margin", 0))
-            every = [
-                (i, target_indices(len(r), self.spec.lookbehind, self.spec.lookahead, margin))
-                for i, r in enumerate(self.recordings)
-            ]
+            every = [(i, self.spec.targets(len(r), self.margin)) for i, r in enumerate(self.recordings)]
             self.splits = {"train": [], "val": [], "test": [], "all": every}
             self._fit_rest_depths()
             return
@@ -96,13 +103,23 @@ class ForceDataModule(L.LightningDataModule):
             self.recordings,
             self.spec,
             method=split.get("method") or "blocked",
-            margin=int(self.cfg.get("margin", 0)),
+            margin=self.margin,
             fractions=tuple(fractions) if fractions else None,
             seed=int(split.get("seed") or 0),
             gap=None if gap is None else int(gap),
             **{k: split.get(k) for k in SPLIT_KEYS[4:]},
         )
         self._fit_rest_depths()
+
+    @property
+    def margin(self) -> int:
+        """``data.margin``: frames at each recording end never used as targets (default 0, see the class)."""
+        value = self.cfg.get("margin")
+        if value is None:
+            return 0
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise ValueError(f"data.margin must be an integer >= 0 (frames), got {value!r}")
+        return int(value)
 
     def _fit_rest_depths(self) -> None:
         """Inputs read from the rest depth: each recording's, from its training frames (no labels read)."""
@@ -118,14 +135,29 @@ class ForceDataModule(L.LightningDataModule):
 
     @property
     def max_abs_force(self) -> float:
-        """Largest |force| over every frame of every recording (the paper's percent-of-max divisor)."""
-        return float(max(np.abs(r.target).max() for r in self.recordings))
+        """The percent-of-max divisor: largest |force| over the training targets (no val/test frame read).
+
+        The constructor's ``max_abs_force``, when given, wins (evaluation passes the checkpoint's value);
+        without training frames and without it, raises ValueError rather than read the evaluated data.
+        """
+        if self._max_abs_force is not None:
+            return self._max_abs_force
+        train = self.targets("train")
+        if len(train) == 0:
+            split = self.cfg.get("split")
+            how = "data.split=all" if split == "all" else f"data.split={split!r}"
+            raise ValueError(
+                f"ForceDataModule.max_abs_force: the data module has no training frames ({how}); pass the "
+                "checkpoint's training max_abs_force (ForceDataModule(..., max_abs_force=<N>)) instead of "
+                "taking it from the evaluated data"
+            )
+        return float(np.abs(train).max())
 
     def frames_needed(self, splits: Sequence[str] = SPLITS) -> dict[int, np.ndarray]:
         """Frames any window of the given splits touches, per recording."""
         self.setup()
         pairs = [pair for s in splits for pair in self.splits[s]]
-        return needed_frames(pairs, self.spec.lookbehind, self.spec.lookahead)
+        return self.spec.frames_needed(pairs)
 
     def training_frames(self) -> dict[int, np.ndarray]:
         """Frames inside training windows (statistics must come from these only)."""
@@ -143,8 +175,7 @@ class ForceDataModule(L.LightningDataModule):
             return ClipDataset(
                 self.recordings,
                 self.splits[split],
-                self.spec.lookbehind,
-                self.spec.lookahead,
+                self.spec,
                 self.clip_centres,
                 keys=self.keys,
                 points=self.points,
@@ -152,8 +183,7 @@ class ForceDataModule(L.LightningDataModule):
         return WindowDataset(
             self.recordings,
             self.splits[split],
-            self.spec.lookbehind,
-            self.spec.lookahead,
+            self.spec,
             keys=self.keys,
             points=self.points,
             features=self.features,

@@ -16,6 +16,7 @@ from torch import Tensor, nn
 
 from forcevision.metrics import ForceMetrics, inverse_bin_weights, summarise
 from forcevision.models.estimator import ForceEstimator
+from forcevision.targets import TargetStatistics
 
 __all__ = [
     "EVAL_SPLITS",
@@ -30,6 +31,14 @@ LOSSES = {"mse": nn.MSELoss, "l1": nn.L1Loss, "huber": nn.HuberLoss}
 #: values of ``ForceLitModule(loss_weighting=...)``
 LOSS_WEIGHTINGS = ("none", "magnitude", "inverse_bin")
 EVAL_SPLITS = ("val", "test")
+#: what a checkpoint records about how its model was built and fed (read back by forcevision.eval)
+PROVENANCE_DEFAULTS: dict[str, Any] = {
+    "points": None,
+    "plugins": {},
+    "pretrained": {},
+    "extract_precision": "32",
+}
+PROVENANCE_KEYS = tuple(PROVENANCE_DEFAULTS)
 
 
 def sample_weights(
@@ -65,13 +74,17 @@ class ForceLitModule(L.LightningModule):
     ``loss_weighting`` weights each training sample's loss (``sum(w·loss) / sum(w)`` per batch) so
     that large presses are not traded away for many small-force frames: ``none`` (default),
     ``magnitude`` (``w = 1 + |F| / loss_weight_scale``, ``loss_weight_scale`` in newtons) or
-    ``inverse_bin`` (``w = bin_weights[floor(|F| / bin_width)]``, last bin open-ended; compute
-    ``bin_weights`` from the training targets with :func:`forcevision.metrics.inverse_bin_weights`).
+    ``inverse_bin`` (``w = targets.bin_weights[floor(|F| / bin_width)]``, last bin open-ended; compute
+    them from the training targets with :func:`forcevision.metrics.inverse_bin_weights`).
     Weights use the reference force in newtons and apply to every loss in ``LOSSES``. Validation and
     test losses and metrics are unweighted.
 
-    ``extract_precision`` is only recorded (the staged feature extraction's precision, ``"32"`` or
-    ``"bf16"``), so that evaluation from the checkpoint extracts features the same way.
+    ``targets`` are the training targets' statistics (:class:`forcevision.targets.TargetStatistics` or
+    its mapping): normalisation, the percent-of-max divisor and bins, the inverse-bin weights.
+    ``provenance`` is only recorded, for evaluation from the checkpoint: the point-cloud spec
+    (``points``), the plugins loaded, which slots had pretrained weights, and the staged feature
+    extraction's precision (``extract_precision``, ``"32"`` or ``"bf16"``) so that evaluation extracts
+    features the same way.
     """
 
     def __init__(
@@ -79,24 +92,28 @@ class ForceLitModule(L.LightningModule):
         model: Mapping[str, Any],
         optim: Mapping[str, Any] | None = None,
         loss: str = "mse",
-        target_mean: float = 0.0,
-        target_std: float = 1.0,
-        max_abs_force: float = 1.0,
-        train_median: float | None = None,
-        bin_width: float = 20.0,
-        points: Mapping[str, Any] | None = None,
-        plugins: Mapping[str, str] | None = None,
-        pretrained: Mapping[str, bool] | None = None,
-        estimator: ForceEstimator | None = None,
         loss_weighting: str = "none",
         loss_weight_scale: float = 20.0,
-        bin_weights: Sequence[float] | None = None,
-        extract_precision: str = "32",
+        targets: TargetStatistics | Mapping[str, Any] | None = None,
+        provenance: Mapping[str, Any] | None = None,
+        estimator: ForceEstimator | None = None,
     ) -> None:
         super().__init__()
-        if bin_weights is not None:
-            bin_weights = [float(w) for w in bin_weights]
-        self.save_hyperparameters(ignore=["estimator"])
+        stats = targets if isinstance(targets, TargetStatistics) else TargetStatistics.from_mapping(targets)
+        unknown = sorted(set(provenance or {}) - set(PROVENANCE_KEYS))
+        if unknown:
+            raise ValueError(f"unknown key provenance.{unknown[0]}; valid keys: {', '.join(PROVENANCE_KEYS)}")
+        self.save_hyperparameters(
+            {
+                "model": model,
+                "optim": optim,
+                "loss": loss,
+                "loss_weighting": loss_weighting,
+                "loss_weight_scale": loss_weight_scale,
+                "targets": stats.to_dict(),
+                "provenance": {**PROVENANCE_DEFAULTS, **dict(provenance or {})},
+            }
+        )
         if loss not in LOSSES:
             raise ValueError(f"loss: unknown loss '{loss}'; valid: {', '.join(LOSSES)}")
         if loss_weighting not in LOSS_WEIGHTINGS:
@@ -108,15 +125,19 @@ class ForceLitModule(L.LightningModule):
             raise ValueError(
                 f"loss_weight_scale must be a positive number of newtons, got {loss_weight_scale!r}"
             )
+        bin_weights = stats.bin_weights
         if loss_weighting == "inverse_bin":
             if not bin_weights:
                 raise ValueError(
-                    "loss_weighting='inverse_bin' needs bin_weights (one weight per |force| bin of "
+                    "loss_weighting='inverse_bin' needs targets.bin_weights (one weight per |force| bin of "
                     "width bin_width from 0; compute them with "
                     "forcevision.metrics.inverse_bin_weights(train_forces, bin_width))"
                 )
             if any(not math.isfinite(w) or w <= 0 for w in bin_weights):
-                raise ValueError(f"bin_weights must be positive finite numbers, got {bin_weights}")
+                raise ValueError(
+                    f"targets.bin_weights must be positive finite numbers, got {list(bin_weights)}"
+                )
+        self.targets = stats
         self.estimator = estimator if estimator is not None else ForceEstimator(**model)
         self.loss_fn = LOSSES[loss]()
         self.sample_loss_fn = LOSSES[loss](reduction="none")
@@ -125,15 +146,19 @@ class ForceLitModule(L.LightningModule):
         self.register_buffer(
             "bin_weights", torch.tensor(bin_weights or [], dtype=torch.float32), persistent=False
         )
-        self.register_buffer("target_mean", torch.tensor(float(target_mean)))
-        self.register_buffer("target_std", torch.tensor(max(float(target_std), 1e-6)))
-        self.train_metrics = ForceMetrics(max_abs_force=max_abs_force, bin_width=bin_width)
-        self.val_metrics = ForceMetrics(max_abs_force=max_abs_force, bin_width=bin_width)
+        self.register_buffer("target_mean", torch.tensor(float(stats.mean)))
+        self.register_buffer("target_std", torch.tensor(max(float(stats.std), 1e-6)))
+        self.train_metrics = ForceMetrics(max_abs_force=stats.max_abs_force, bin_width=stats.bin_width)
+        self.val_metrics = ForceMetrics(max_abs_force=stats.max_abs_force, bin_width=stats.bin_width)
         self.eval_splits: tuple[str, ...] = EVAL_SPLITS
         self.eval_metrics = nn.ModuleDict()
-        self.max_abs_force = float(max_abs_force)
         self.eval_results: dict[str, dict[str, Any]] = {}
         self.eval_predictions: dict[str, list[dict[str, Tensor]]] = {}
+
+    @property
+    def provenance(self) -> dict[str, Any]:
+        """How the model was built and fed (points, plugins, pretrained slots, extraction precision)."""
+        return dict(self.hparams.provenance)
 
     # -- inference ----------------------------------------------------------------------------
     def _normalised(self, batch: Mapping[str, Any]) -> tuple[Tensor, dict[str, Tensor]]:
@@ -156,6 +181,11 @@ class ForceLitModule(L.LightningModule):
         """Force in newtons for each window in the batch (for each real centre of clip batches)."""
         return self._normalised(batch)[0] * self.target_std + self.target_mean
 
+    def absolute_errors(self, batch: Mapping[str, Any]) -> Tensor:
+        """|prediction − reference| in newtons for each window (each real clip centre) of the batch."""
+        pred_n, info = self._normalised(batch)
+        return (pred_n * self.target_std + self.target_mean - info["force"].float()).abs()
+
     def _normalised_loss(
         self, batch: Mapping[str, Any], weighted: bool = False
     ) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
@@ -171,7 +201,7 @@ class ForceLitModule(L.LightningModule):
                 force,
                 self.loss_weighting,
                 scale=self.loss_weight_scale,
-                bin_width=float(self.hparams.bin_width),
+                bin_width=self.targets.bin_width,
                 bin_weights=self.bin_weights,
             ).to(per_sample.dtype)
             data_loss = (w * per_sample).sum() / w.sum().clamp(min=torch.finfo(w.dtype).tiny)
@@ -204,9 +234,9 @@ class ForceLitModule(L.LightningModule):
         self.eval_predictions = {s: [] for s in self.eval_splits}
         self.eval_metrics = nn.ModuleDict(
             {
-                s: ForceMetrics(max_abs_force=self.max_abs_force, bin_width=self.hparams.bin_width).to(
-                    self.device
-                )
+                s: ForceMetrics(
+                    max_abs_force=self.targets.max_abs_force, bin_width=self.targets.bin_width
+                ).to(self.device)
                 for s in self.eval_splits
             }
         )

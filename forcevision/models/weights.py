@@ -28,7 +28,7 @@ __all__ = [
     "ImageInput",
     "IncompatibleWeightsError",
     "PretrainedWeightsUnavailable",
-    "freeze_module",
+    "set_frozen",
     "hub_checkpoint_path",
     "load_pretrained",
     "load_state_dict_file",
@@ -203,11 +203,16 @@ def load_pretrained(
     return True
 
 
-def freeze_module(module: nn.Module) -> None:
-    """Stop gradients through ``module`` and put it in eval mode."""
+def set_frozen(module: nn.Module, frozen: bool = True) -> nn.Module:
+    """The one way to freeze (or unfreeze) an encoder: its gradients, its ``frozen`` flag (which keeps a
+    :class:`FreezableMixin` in eval mode through ``.train()``) and, when freezing, eval mode."""
     for p in module.parameters():
-        p.requires_grad_(False)
-    module.eval()
+        p.requires_grad_(not frozen)
+    if isinstance(module, FreezableMixin):
+        module.frozen = frozen
+    if frozen:
+        module.eval()
+    return module
 
 
 class FreezableMixin:

@@ -23,10 +23,13 @@ from torch.utils.data import DataLoader
 from forcevision.data.datasets import WindowDataset
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.loading import load_recordings
+from forcevision.data.windows import WindowSpec
 
 recs = load_recordings({"root": sys.argv[1], "format": "store"})
 n = len(recs[0])
-ds = WindowDataset(recs, [(0, np.arange(7, n - 7))], 7, 7, keys=("rgb", "points"), points=PointCloudSpec())
+ds = WindowDataset(
+    recs, [(0, np.arange(7, n - 7))], WindowSpec(7, 7), keys=("rgb", "points"), points=PointCloudSpec()
+)
 start, windows = time.perf_counter(), 0
 for batch in DataLoader(ds, batch_size=32):
     assert batch["points"].shape[1:] == (15, 2048, 3) and batch["rgb"].shape[1:] == (15, 3, 224, 224)

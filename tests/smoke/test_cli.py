@@ -1,4 +1,4 @@
-"""The command line as users type it: the main job's Hydra multirun over temporal heads."""
+"""The command line as users type it: the main job's Hydra multirun over temporal heads, the ablation."""
 
 from __future__ import annotations
 
@@ -48,18 +48,22 @@ def test_ablation_multirun_ends_with_a_results_table(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "forcevision",
-        "experiment=ablation_liver",
+        "forcevision.ablation",
+        "sweep=ablation_liver",
+        f"hydra.run.dir={sweep}",  # the ablation's run folder is the sweep
+        "--",  # the rest goes to every training job
         "debug=fast",
         "seed=0,1",
         "logger=none",
-        f"hydra.sweep.dir={sweep}",
         f"paths.cache_dir={tmp_path / 'cache'}",
     ]
     env = {**os.environ, "PYTHONPATH": str(REPO), "FORCEVISION_OFFLINE": "1"}
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(list(sweep.glob("*/metrics.json"))) == 8  # 4 models × 2 seeds
+    # one margin (the TCN's half-window) for every job, so all heads are scored on the same target frames
+    overrides = [p.read_text() for p in sweep.glob("*/.hydra/overrides.yaml")]
+    assert len(overrides) == 8 and all("++data.margin=7" in o for o in overrides)
     table = (sweep / "results.md").read_text()
     lines = [line for line in table.splitlines() if line.startswith("| ") and "---" not in line][1:]
     assert [line.split(" | ")[0][2:] for line in lines] == [

@@ -68,7 +68,7 @@ def test_eval_from_checkpoint_reproduces_test_metrics_and_evaluates_all(tmp_path
         )
     )
     assert set(every) >= {"all", "baselines", "pretrained", "checkpoint"} and "test" not in every
-    assert every["all"]["n"] == 2 * (64 - 14)  # every window with the 7-frame margin at both ends
+    assert every["all"]["n"] == 2 * (64 - 14)  # every window of pc_tcn's 15 frames (7 before, 7 after)
     with open(tmp_path / "eval_all" / "predictions.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == every["all"]["n"] and {r["split"] for r in rows} == {"all"}
@@ -92,8 +92,24 @@ def test_training_run_writes_figures_and_learning_curves(tmp_path):
         png = figures / f"{name}.png"
         assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     lines = (tmp_path / "train" / "curves.csv").read_text().splitlines()
-    assert lines[0] == "epoch,train_mae,val_mae,test_mae" and len(lines) == 1 + 2  # two epochs
+    assert lines[0] == "epoch,train_mae,val_mae" and len(lines) == 1 + 2  # two epochs; test is opt-in
     assert all(float(x) >= 0 for x in lines[1].split(",")[1:])
+
+
+def test_test_learning_curve_is_opt_in_and_leaves_training_unchanged(tmp_path):
+    """Scoring the test split each epoch draws DataLoader seeds; it must not shift the training's RNG.
+
+    The first run also starts from a cold feature cache and the second from a warm one: the same model.
+    """
+    from forcevision.train import run
+
+    over = [*TRAIN, f"paths.cache_dir={tmp_path / 'cache'}"]
+    without = run(compose_train(over, tmp_path / "without"))
+    with_test = run(compose_train([*over, "callbacks.learning_curves.score_splits=[test]"], tmp_path / "with"))
+    lines = (tmp_path / "with" / "curves.csv").read_text().splitlines()
+    assert lines[0] == "epoch,train_mae,val_mae,test_mae" and len(lines) == 1 + 2
+    assert all(float(x) >= 0 for x in lines[1].split(",")[1:])
+    assert with_test["val"]["mae"] == without["val"]["mae"] and with_test["test"] == without["test"]
 
 
 def test_checkpoint_carries_the_extraction_precision_and_eval_reuses_it(tmp_path):
@@ -106,7 +122,7 @@ def test_checkpoint_carries_the_extraction_precision_and_eval_reuses_it(tmp_path
     cache = f"paths.cache_dir={tmp_path / 'cache'}"
     trained = run(compose_train([*TRAIN, "extract.precision=bf16", cache], tmp_path / "train"))
     ckpt = tmp_path / "train" / "checkpoints" / "best.ckpt"
-    assert torch.load(ckpt, weights_only=False)["hyper_parameters"]["extract_precision"] == "bf16"
+    assert torch.load(ckpt, weights_only=False)["hyper_parameters"]["provenance"]["extract_precision"] == "bf16"
     assert trained["extract_precision"] == "bf16"
     same = fv_eval.run(
         compose_train(
@@ -126,3 +142,31 @@ def test_checkpoint_carries_the_extraction_precision_and_eval_reuses_it(tmp_path
 def test_default_extraction_precision_is_full(tmp_path):
     assert str(compose_train([], tmp_path).extract.precision) == "32"
     assert compose_train(["ckpt_path=x"], tmp_path, config_name="eval").extract.precision is None
+
+
+def test_percent_of_max_uses_the_checkpoints_training_max_on_any_data(tmp_path):
+    """The same checkpoint on two datasets with different largest forces: one divisor, the training one."""
+    import torch
+
+    from forcevision import eval as fv_eval
+    from forcevision.train import run
+
+    trained = run(compose_train([*TRAIN, f"paths.cache_dir={tmp_path / 'cache'}"], tmp_path / "train"))
+    ckpt = tmp_path / "train" / "checkpoints" / "best.ckpt"
+    train_max = torch.load(ckpt, weights_only=False)["hyper_parameters"]["targets"]["max_abs_force"]
+    assert trained["max_abs_force"] == pytest.approx(train_max)
+    seen = []
+    for seed, frames in ((11, 64), (12, 96)):
+        data = [*SAME_DATA[1:], f"data.synthetic.frames={frames}", f"++data.synthetic.seed={seed}"]
+        out = fv_eval.run(
+            compose_train(
+                [f"ckpt_path={ckpt}", *data, "data.split=all"], tmp_path / f"eval{seed}", config_name="eval"
+            )
+        )
+        with open(tmp_path / f"eval{seed}" / "predictions.csv") as fh:
+            rows = list(csv.DictReader(fh))
+        data_max = max(abs(float(r["reference"])) for r in rows)
+        seen.append(data_max)
+        assert out["max_abs_force"] == pytest.approx(train_max)
+        assert out["all"]["percent_of_max"] == pytest.approx(100 * out["all"]["mae"] / train_max, rel=1e-6)
+    assert seen[0] != pytest.approx(seen[1], rel=1e-3)  # the two datasets really differ in their maxima

@@ -47,10 +47,10 @@ def test_default_trainer_uses_a_gpu_where_there_is_one(compose):
 
 def test_end_to_end_mode_trains_on_clips_of_raw_frames(compose):
     from forcevision.data.clips import ClipDataset
-    from forcevision.train import prepare
+    from forcevision.pipeline import assemble
 
     cfg = compose(["experiment=rpctcn_liver", "debug=fast", "train_mode=end_to_end", "logger=none"])
-    _, dm = prepare(cfg)
+    dm = assemble(cfg).datamodule
     assert dm.features is None and isinstance(dm.dataset("train"), ClipDataset)
     assert dm.clip_centres == cfg.data.clip_centres == 16
     metrics = run(cfg)

@@ -1,10 +1,12 @@
-"""The ablation table: grouping by model, mean and std over seeds, baselines as rows."""
+"""The ablation table (grouping by model, mean and std over seeds, baselines as rows) and its CLI."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
-from forcevision.ablation import summarise, to_markdown
+from forcevision.ablation import common_margin, head_margin, job_overrides, main, summarise, to_markdown
 
 
 def _rec(model: str, seed: int, mae: float) -> dict:
@@ -81,3 +83,64 @@ def test_a_split_protocol_axis_is_named_once():
         "rpctcn [data.split.method=blocked]",
         "rpctcn [data.split.method=random]",
     ]
+
+
+# -- the CLI: one data.margin for every job, and rebuilding a finished sweep's tables ---------------------
+
+
+def test_head_margin_is_the_window_reach_on_either_side():
+    assert head_margin({"name": "tcn", "window": 15}) == 7
+    assert head_margin({"name": "single_frame"}) == 0
+    assert head_margin({"name": "lstm", "window": 9, "causal": True}) == 8  # 8 past frames, none ahead
+
+
+def test_common_margin_is_the_largest_reach_over_the_jobs_it_runs():
+    assert common_margin("ablation_liver", ["seed=0"]) == 7  # single-frame RGB … RPC-TCN (15 frames)
+    assert common_margin("ablation_liver", ["model=single_frame_rgb", "seed=0"]) == 0
+    causal = [
+        "model=rgb_tcn,single_frame_rgb",
+        "model/temporal=lstm",
+        "+model.temporal.causal=true",
+        "seed=0",
+    ]
+    assert common_margin("ablation_liver", causal) == 14  # a causal 15-frame window reaches 14 frames back
+
+
+def test_job_overrides_follow_the_basic_sweeper():
+    jobs = job_overrides("ablation_liver", ["seed=0,1", "debug=fast"])
+    assert len(jobs) == 8  # the experiment's 4 models × the 2 seeds given (they replace its 0,1,2)
+    assert all("debug=fast" in job and "experiment=ablation_liver" in job for job in jobs)
+    assert {j for job in jobs for j in job if j.startswith("model=")} == {
+        "model=single_frame_rgb",
+        "model=rgb_tcn",
+        "model=pc_tcn",
+        "model=rpctcn",
+    }
+
+
+def test_dry_run_passes_the_margin_to_every_job(tmp_path, capsys):
+    run = f"hydra.run.dir={tmp_path / 'sweep'}"
+    assert main(["sweep=ablation_liver", "dry_run=true", run, "--", "seed=0", "logger=none"]) == 0
+    out = capsys.readouterr().out
+    assert "data.margin=7 for every job" in out
+    assert f"++data.margin=7 hydra.sweep.dir={tmp_path / 'sweep'} " in out and out.rstrip().endswith(
+        "logger=none"
+    )
+    assert main(["sweep=ablation_liver", "dry_run=true", run, "--", "seed=0", "data.margin=3"]) == 0
+    assert "++data.margin" not in capsys.readouterr().out  # the training overrides set it themselves
+
+
+def test_rebuild_a_finished_sweep_and_clear_errors(tmp_path, capsys):
+    job = tmp_path / "sweep" / "0"
+    (job / ".hydra").mkdir(parents=True)
+    (job / ".hydra" / "hydra.yaml").write_text("hydra:\n  runtime:\n    choices:\n      model: rpctcn\n")
+    block = {"mae": 1.5, "percent_of_max": 3.0, "pearson_r": 0.9}
+    (job / "metrics.json").write_text(json.dumps({"test": block, "baselines": {"median": {"test": block}}}))
+    run = f"hydra.run.dir={tmp_path / 'run'}"
+    assert main([f"sweep_dir={tmp_path / 'sweep'}", run]) == 0
+    assert "| rpctcn | 1 | 1.500 ± 0.000 |" in (tmp_path / "sweep" / "results.md").read_text()
+    assert "results markdown:" in capsys.readouterr().out
+    assert main([run]) == 1
+    assert "sweep: give sweep=<experiment>" in capsys.readouterr().err
+    assert main([f"sweep_dir={tmp_path / 'sweep'}", "split=val", run]) == 1
+    assert "sweep_dir: no finished job with 'val' metrics" in capsys.readouterr().err

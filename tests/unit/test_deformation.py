@@ -90,10 +90,10 @@ def test_fit_rest_depths_reads_the_training_frames_or_else_all_frames():
 def test_data_module_fits_the_rest_depth_on_training_frames_only(compose):
     """Changing the test frames' depth leaves the rest depth (and so every training input) unchanged."""
     from forcevision.lit.datamodule import ForceDataModule
-    from forcevision.train import prepare
+    from forcevision.pipeline import assemble
 
     cfg = compose(["experiment=deformation_tcn_liver", "debug=fast", "train_mode=end_to_end"])
-    _, dm = prepare(cfg)
+    dm = assemble(cfg).datamodule
     assert dm.rest_sources and set(dm.rest_sources.values()) == {"train"}
     rec = dm.recordings[0]
     before = rec.rest_depth.copy()
@@ -146,7 +146,7 @@ def test_points_carry_their_displacement_from_the_rest_depth():
 
 
 def test_pointnet_with_displacement_reads_four_channels_and_the_data_follow(compose):
-    from forcevision.train import prepare
+    from forcevision.pipeline import assemble
 
     enc = ENCODERS.build({"name": "pointnet", "displacement": True, "out_dim": 32}, config_key="x")
     assert enc.in_channels == 4 and enc.eval()(torch.randn(2, 128, 4)).shape == (2, 32)
@@ -155,8 +155,9 @@ def test_pointnet_with_displacement_reads_four_channels_and_the_data_follow(comp
     cfg = compose(
         ["experiment=pc_tcn_liver", "debug=fast", "model/encoder@model.encoders.points=pointnet_displacement"]
     )
-    module, dm = prepare(cfg)
-    assert dm.points.displacement and module.hparams.points["displacement"] is True  # derived, not written
+    parts = assemble(cfg)
+    module, dm = parts.module, parts.datamodule
+    assert dm.points.displacement and module.provenance["points"]["displacement"] is True  # derived, not written
     assert set(dm.rest_sources.values()) == {"train"}
     batch = dm.dataset("train")[0]
     assert batch["features"]["points"].shape[-1] == module.estimator.out_dims["points"]

@@ -7,7 +7,7 @@ import torch
 
 from forcevision.data.clips import ClipDataset, collate_clips, consecutive_runs
 from forcevision.lit.datamodule import ForceDataModule
-from forcevision.train import prepare
+from forcevision.pipeline import assemble
 
 
 def test_consecutive_runs():
@@ -30,7 +30,8 @@ def _predictions(module, loader) -> dict[tuple[int, int], float]:
 
 def test_staged_and_end_to_end_predict_the_same(compose):
     cfg = compose(["experiment=rpctcn_liver", "debug=fast", "data.synthetic.n_recordings=2"])
-    module, staged_dm = prepare(cfg)  # frozen encoders, features cached, standardisers set
+    parts = assemble(cfg)  # frozen encoders, features cached, standardisers set
+    module, staged_dm = parts.module, parts.datamodule
     clips_dm = ForceDataModule(
         staged_dm.cfg,
         staged_dm.spec.lookbehind,
@@ -52,8 +53,9 @@ def test_staged_and_end_to_end_predict_the_same(compose):
 
 def test_each_frame_of_a_clip_is_encoded_once(compose):
     cfg = compose(["experiment=pc_tcn_liver", "debug=fast"])
-    module, dm = prepare(cfg)
-    ds = ClipDataset(dm.recordings, dm.splits["train"], 7, 7, centres=8, keys=["points"], points=dm.points)
+    parts = assemble(cfg)
+    module, dm = parts.module, parts.datamodule
+    ds = ClipDataset(dm.recordings, dm.splits["train"], dm.spec, centres=8, keys=["points"], points=dm.points)
     batch = collate_clips([ds[0], ds[1]])
     n_frames = batch["points"].shape[0] * batch["points"].shape[1]
     seen = []
@@ -76,10 +78,11 @@ def test_each_frame_of_a_clip_is_encoded_once(compose):
 def test_padding_frames_never_enter_batchnorm_statistics(compose):
     """A batch of clips of unequal length updates BN running stats exactly as its real frames alone do."""
     cfg = compose(["experiment=deformation_tcn_liver", "debug=fast", "data.synthetic.frames=96"])
-    module, dm = prepare(cfg)
+    parts = assemble(cfg)
+    module, dm = parts.module, parts.datamodule
     assert cfg.train_mode == "end_to_end"
     ds = ClipDataset(
-        dm.recordings, dm.splits["train"], 7, 7, centres=8, keys=["deformation"], points=dm.points
+        dm.recordings, dm.splits["train"], dm.spec, centres=8, keys=["deformation"], points=dm.points
     )
     lengths = [len(c[1]) for c in ds.clips]
     short = next(i for i, n in enumerate(lengths) if n < max(lengths))
@@ -118,7 +121,7 @@ def test_padding_frames_never_enter_batchnorm_statistics(compose):
 
 def test_end_to_end_standardisers_come_from_training_frames(compose):
     cfg = compose(["experiment=deformation_tcn_liver", "debug=fast"])
-    module, _ = prepare(cfg)
+    module = assemble(cfg).module
     std = module.estimator.standardisers["deformation"]
     assert not torch.allclose(std.mean, torch.zeros_like(std.mean))  # not left at identity
     assert not torch.allclose(std.std, torch.ones_like(std.std))

@@ -9,8 +9,9 @@ import torch
 from forcevision.data.frames import PointCloudSpec
 from forcevision.finetune import finetune_encoders, per_frame_targets
 from forcevision.models.encoders.state import StateEncoder
+from forcevision.pipeline import assemble
 from forcevision.synth.generate import generate_recordings
-from forcevision.train import prepare, run
+from forcevision.train import run
 
 
 @pytest.fixture(scope="module")
@@ -85,10 +86,10 @@ def test_run_with_finetuning_records_it_and_checkpoints_the_tuned_encoder(compos
         "finetune.slots=[state]",
         "finetune.epochs=1",
     ]
-    fresh, _ = prepare(compose(over[:-2]))
+    fresh = assemble(compose(over[:-2])).module
     metrics = run(compose(over))
     assert set(metrics["finetune"]) == {"state"} and metrics["finetune"]["state"]["epochs"] >= 0
-    tuned, _ = prepare(compose(over))
+    tuned = assemble(compose(over)).module
     a = fresh.estimator.encoders["state"].state_dict()
     b = tuned.estimator.encoders["state"].state_dict()
     assert any(not torch.equal(a[k], b[k]) for k in a)  # fine-tuned weights, not the seed's initialisation
@@ -99,4 +100,4 @@ def test_finetuning_is_a_staged_step(compose):
         ["experiment=state_tcn_liver", "debug=fast", "train_mode=end_to_end", "finetune.slots=[state]"]
     )
     with pytest.raises(ValueError, match="finetune.slots"):
-        prepare(cfg)
+        assemble(cfg)

@@ -1,4 +1,4 @@
-"""Ingest of folder and video sources written by the test, bad inputs, and the key=value CLI."""
+"""Ingest of folder and video sources written by the test, bad inputs, and the Hydra CLI."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from forcevision.data.formats.folder import FolderFormatError
 from forcevision.data.formats.video import VideoFormatError
 from forcevision.data.store import open_store
-from forcevision.ingest import ingest, main, parse_argv
+from forcevision.ingest import ingest, main
 
 N = 6
 MS = 1_000_000
@@ -191,15 +191,30 @@ def test_refuses_overlap_and_unknowns(tmp_path: Path) -> None:
 
 
 def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    opts = parse_argv(["format=folder", "sync.method=linear", "sync.tolerance_ms=20", "rebias.rest_frames=2"])
-    assert opts == {
-        "format": "folder",
-        "sync": {"method": "linear", "tolerance_ms": 20},
-        "rebias": {"rest_frames": 2},
-    }
     src = make_folder(tmp_path / "src")
-    rc = main(["format=folder", f"source={src}", f"out={tmp_path / 's'}", "sync.method=linear"])
-    assert rc == 0 and open_store(tmp_path / "s").meta["sync"]["method"] == "linear"
+    run_dir = tmp_path / "run"
+    args = ["format=folder", f"source={src}", f"out={tmp_path / 's'}", f"hydra.run.dir={run_dir}"]
+    rc = main([*args, "sync.method=linear", "sync.tolerance_ms=20", "rebias.rest_frames=2"])
+    assert rc == 0, capsys.readouterr().err
+    sync = open_store(tmp_path / "s").meta["sync"]
+    assert (
+        sync["method"] == "linear"
+        and sync["tolerance_ms"] == 20
+        and sync["rebias_source"] == "mean of first 2 frames"
+    )
     assert "frames kept" in capsys.readouterr().out
-    assert main(["format=folder", f"source={src}"]) == 1
-    assert "missing out" in capsys.readouterr().err
+    assert run_dir.is_dir() and not (run_dir / ".hydra").exists()  # hydra.* keys are accepted; no .hydra
+
+
+def test_cli_bad_arguments_name_the_key(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    src = make_folder(tmp_path / "src")
+    run = f"hydra.run.dir={tmp_path / 'run'}"
+    assert main(["format=folder", f"source={src}", run]) == 1
+    err = capsys.readouterr().err
+    assert "missing out" in err and "usage: python -m forcevision.ingest" in err
+    assert main(["format=folder", f"source={src}", f"out={tmp_path / 's'}", "tolerance=3", run]) == 1
+    assert "Could not override 'tolerance'" in capsys.readouterr().err
+    assert main(["format=bag", f"source={src}", f"out={tmp_path / 's'}", run]) == 1
+    assert "format: unknown ingest format 'bag'" in capsys.readouterr().err
+    assert main(["format=folder", f"source={tmp_path / 'nowhere'}", f"out={tmp_path / 's'}", run]) == 1
+    assert "source: " in capsys.readouterr().err and not (tmp_path / "s").exists()

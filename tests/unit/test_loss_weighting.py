@@ -25,15 +25,13 @@ def _batch() -> dict[str, torch.Tensor]:
     return {"depth": torch.rand(len(FORCE), 1, 1, 8, 8, generator=gen), "force": FORCE.clone()}
 
 
-def _module(loss: str, weighting: str, **kwargs) -> ForceLitModule:
+def _module(loss: str, weighting: str, bin_weights=None, **kwargs) -> ForceLitModule:
     torch.manual_seed(0)
     # a small target_std makes normalised errors exceed huber's delta of 1 for some samples
     module = ForceLitModule(
         model=TINY,
         loss=loss,
-        target_mean=-20.0,
-        target_std=5.0,
-        max_abs_force=65.0,
+        targets={"mean": -20.0, "std": 5.0, "max_abs_force": 65.0, "bin_weights": bin_weights},
         loss_weighting=weighting,
         **kwargs,
     )
@@ -112,10 +110,10 @@ def test_the_same_error_costs_more_on_a_large_press(monkeypatch) -> None:
 def test_unknown_weighting_and_missing_bin_weights_are_errors() -> None:
     with pytest.raises(ValueError, match=r"loss_weighting.*'sqrt'.*none, magnitude, inverse_bin"):
         ForceLitModule(model=TINY, loss_weighting="sqrt")
-    with pytest.raises(ValueError, match="needs bin_weights.*inverse_bin_weights"):
+    with pytest.raises(ValueError, match="needs targets.bin_weights.*inverse_bin_weights"):
         ForceLitModule(model=TINY, loss_weighting="inverse_bin")
     with pytest.raises(ValueError, match="bin_weights must be positive"):
-        ForceLitModule(model=TINY, loss_weighting="inverse_bin", bin_weights=[1.0, -1.0])
+        ForceLitModule(model=TINY, loss_weighting="inverse_bin", targets={"bin_weights": [1.0, -1.0]})
     with pytest.raises(ValueError, match="loss_weight_scale"):
         ForceLitModule(model=TINY, loss_weighting="magnitude", loss_weight_scale=0.0)
 
@@ -125,13 +123,13 @@ def test_weighting_is_a_hyperparameter_that_a_checkpoint_restores(tmp_path) -> N
     weights = inverse_bin_weights(train_forces, bin_width=20.0)
     module = ForceLitModule(
         model=TINY,
-        max_abs_force=65.0,
         loss="huber",
         loss_weighting="inverse_bin",
-        bin_weights=np.array(weights),  # arrays are stored as plain floats
+        targets={"max_abs_force": 65.0, "bin_weights": np.array(weights)},  # stored as plain floats
         loss_weight_scale=15.0,
     )
-    assert module.hparams.bin_weights == weights and all(type(w) is float for w in module.hparams.bin_weights)
+    stored = module.hparams.targets["bin_weights"]
+    assert stored == weights and all(type(w) is float for w in stored)
     trainer = L.Trainer(
         max_epochs=1,
         limit_val_batches=0,
@@ -151,4 +149,4 @@ def test_weighting_is_a_hyperparameter_that_a_checkpoint_restores(tmp_path) -> N
     assert restored.hparams.loss_weight_scale == 15.0
     assert restored.bin_weights.tolist() == pytest.approx(weights)
     old_style = ForceLitModule(model=TINY)
-    assert old_style.hparams.loss_weighting == "none" and old_style.hparams.bin_weights is None
+    assert old_style.hparams.loss_weighting == "none" and old_style.targets.bin_weights is None

@@ -28,7 +28,7 @@ def test_paper_protocol_config(compose):
 
 def _fit_one_batch_epochs(optim: dict, epochs: int) -> L.Trainer:
     """Fit a tiny model for ``epochs`` epochs of a single batch each (the 'short epoch' stand-in)."""
-    module = ForceLitModule(model=TINY, optim=optim, max_abs_force=10.0)
+    module = ForceLitModule(model=TINY, optim=optim, targets={"max_abs_force": 10.0})
     loader = DataLoader([{"depth": torch.rand(2, 1, 1, 8, 8), "force": torch.zeros(2)}], batch_size=None)
     trainer = L.Trainer(
         max_epochs=epochs,

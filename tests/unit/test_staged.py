@@ -6,7 +6,7 @@ import numpy as np
 from torch.nn.modules.module import register_module_forward_pre_hook
 
 from forcevision.models.base import Encoder
-from forcevision.train import prepare
+from forcevision.pipeline import assemble
 
 
 def test_staged_extraction_encodes_each_frame_once(compose):
@@ -19,7 +19,8 @@ def test_staged_extraction_encodes_each_frame_once(compose):
 
     handle = register_module_forward_pre_hook(count)
     try:
-        module, dm = prepare(cfg)
+        parts = assemble(cfg)
+        module, dm = parts.module, parts.datamodule
     finally:
         handle.remove()
 
@@ -57,17 +58,19 @@ def _count_encoded(fn):
 def test_second_staged_run_with_another_head_reuses_the_cache(compose, tmp_path):
     cache = f"paths.cache_dir={tmp_path / 'shared-cache'}"
     first = compose(["experiment=rpctcn_liver", "debug=fast", cache])
-    calls, (_, dm1) = _count_encoded(lambda: prepare(first))
+    calls, parts1 = _count_encoded(lambda: assemble(first))
+    dm1 = parts1.datamodule
     assert calls["rgb"] > 0 and calls["points"] > 0
     second = compose(["experiment=rpctcn_liver", "debug=fast", "model/temporal=lstm", cache])
-    calls, (module, dm2) = _count_encoded(lambda: prepare(second))
+    calls, parts2 = _count_encoded(lambda: assemble(second))
+    module, dm2 = parts2.module, parts2.datamodule
     assert calls == {}  # zero encoder calls: every frame came from the cache
     for slot in ("rgb", "points"):
         np.testing.assert_array_equal(dm1.features[0][slot], dm2.features[0][slot])
     assert module.hparams.model["temporal"]["name"] == "lstm"
     # another encoder config is another key: it must encode again
     third = compose(["experiment=rpctcn_liver", "debug=fast", "model.encoders.rgb.feature=fc7", cache])
-    calls, _ = _count_encoded(lambda: prepare(third))
+    calls, _ = _count_encoded(lambda: assemble(third))
     assert calls.get("rgb", 0) > 0 and "points" not in calls
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import time
 from pathlib import Path
 
 import numpy as np
@@ -63,18 +62,10 @@ def test_views_tools_and_scale() -> None:
     assert np.array_equal(base.depth, double.depth) and not np.any(base.depth == 0)  # ideal sensor: no holes
 
 
-def test_generation_speed_lenient() -> None:
-    """Lenient floor (shared CPUs); bench/synth_speed.py measures the real rate (>= 100 frames/s)."""
-    generate_recordings(n_recordings=1, frames=8, rgb_size=224, depth_size=151)  # warm up
-    start = time.perf_counter()
-    generate_recordings(n_recordings=1, frames=60, rgb_size=224, depth_size=151, seed=2)
-    assert 60 / (time.perf_counter() - start) >= 30
-
-
 def test_cli_and_loader(tmp_path: Path, capsys) -> None:
     out = tmp_path / "out"
     args = ["preset=phantom", f"out={out}", "n_recordings=2", "frames=16", "rgb_size=32", "depth_size=24"]
-    assert main(args) == 0
+    assert main([*args, f"hydra.run.dir={tmp_path / 'run'}"]) == 0
     assert "frames/s" in capsys.readouterr().out
     recs = load_recordings({"root": str(out)})
     assert [r.name for r in recs] == ["synth-phantom-0-0", "synth-phantom-0-1"]
@@ -92,8 +83,17 @@ def test_cli_and_loader(tmp_path: Path, capsys) -> None:
         }
     )
     np.testing.assert_array_equal(gen[1].depth, recs[1].depth)
-    with pytest.raises(SystemExit, match="unknown key"):
-        main([f"out={out}", "frame=3"])
+
+
+def test_cli_bad_arguments_name_the_key(tmp_path: Path, capsys) -> None:
+    run = f"hydra.run.dir={tmp_path / 'run'}"
+    assert main([f"out={tmp_path / 'out'}", "frame=3", run]) == 1
+    assert "Could not override 'frame'" in capsys.readouterr().err
+    assert main(["preset=liver", run]) == 1
+    err = capsys.readouterr().err
+    assert "missing out" in err and "usage: python -m forcevision.synth" in err
+    assert main([f"out={tmp_path / 'out'}", "preset=kidney", run]) == 1
+    assert "preset 'kidney'" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
 def test_elastic_control_changes_only_the_force_and_rest_fraction_sets_the_rest() -> None:

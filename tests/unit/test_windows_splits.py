@@ -8,7 +8,7 @@ from omegaconf import OmegaConf
 
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.splits import blocked_split, random_split, split_recordings
-from forcevision.data.windows import WindowSpec, target_indices, window_indices
+from forcevision.data.windows import WindowSpec
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.synth.generate import generate_recordings
 
@@ -28,8 +28,9 @@ def _rec(n: int, name: str = "r", **meta: object) -> Recording:
 @pytest.mark.parametrize(("lb", "la", "margin"), [(14, 0, 0), (7, 7, 0), (3, 2, 7), (0, 0, 0), (14, 0, 20)])
 def test_windows_never_cross_ends(lb: int, la: int, margin: int) -> None:
     n = 50
-    t = target_indices(n, lb, la, margin)
-    w = window_indices(t, lb, la)
+    spec = WindowSpec(lb, la)
+    t = spec.targets(n, margin)
+    w = spec.indices(t)
     assert w.shape == (len(t), lb + la + 1)
     assert w.min() >= 0 and w.max() <= n - 1
     assert t[0] == max(lb, margin) and t[-1] == n - 1 - max(la, margin)
@@ -37,26 +38,26 @@ def test_windows_never_cross_ends(lb: int, la: int, margin: int) -> None:
 
 
 def test_margin_aligns_heads() -> None:
-    a = target_indices(100, 14, 0, margin=14)
-    b = target_indices(100, 7, 7, margin=14)
+    a = WindowSpec(14, 0).targets(100, margin=14)
+    b = WindowSpec(7, 7).targets(100, margin=14)
     np.testing.assert_array_equal(a, b)
 
 
 def test_window_indices_single_and_spec() -> None:
-    np.testing.assert_array_equal(window_indices(10, 2, 1), [8, 9, 10, 11])
+    np.testing.assert_array_equal(WindowSpec(2, 1).indices(10), [8, 9, 10, 11])
     spec = WindowSpec(14, 0)
     assert spec.length == 15
     with pytest.raises(AttributeError):
         spec.lookbehind = 3  # type: ignore[misc]
-    assert len(target_indices(10, 14, 0)) == 0
+    assert len(spec.targets(10)) == 0
 
 
 @pytest.mark.parametrize(("lb", "la"), [(14, 0), (7, 7), (2, 5)])
 def test_blocked_windows_share_no_frame(lb: int, la: int) -> None:
     spec = WindowSpec(lb, la)
-    targets = target_indices(300, lb, la)
+    targets = spec.targets(300)
     parts = blocked_split(targets, (0.7, 0.1, 0.2), gap=spec.length - 1)
-    frames = {k: set(window_indices(v, lb, la).ravel().tolist()) for k, v in parts.items()}
+    frames = {k: set(spec.indices(v).ravel().tolist()) for k, v in parts.items()}
     assert not frames["train"] & frames["val"]
     assert not frames["train"] & frames["test"]
     assert not frames["val"] & frames["test"]
@@ -68,8 +69,8 @@ def test_blocked_windows_share_no_frame(lb: int, la: int) -> None:
     # a smaller gap makes windows overlap: the gap is what prevents it
     tight = blocked_split(targets, (0.7, 0.1, 0.2), gap=spec.length - 2)
     if spec.length > 1:
-        tw = set(window_indices(tight["train"], lb, la).ravel().tolist())
-        vw = set(window_indices(tight["val"], lb, la).ravel().tolist())
+        tw = set(spec.indices(tight["train"]).ravel().tolist())
+        vw = set(spec.indices(tight["val"]).ravel().tolist())
         assert tw & vw
 
 
@@ -139,7 +140,7 @@ def test_by_recording_names() -> None:
     assert _index(out) == {"train": [0, 2], "val": [1], "test": [3]}
     for split, pairs in out.items():
         for r, idx in pairs:
-            np.testing.assert_array_equal(idx, target_indices(len(recs[r]), 14, 0, 7), err_msg=split)
+            np.testing.assert_array_equal(idx, spec.targets(len(recs[r]), 7), err_msg=split)
     with pytest.raises(ValueError, match=r"data\.split\.test: unknown recording name\(s\) \['nope'\].*r0"):
         split_recordings(recs, spec, "by_recording", test=["nope"])
     with pytest.raises(ValueError, match="both test and val"):
@@ -159,9 +160,9 @@ def test_leave_one_recording_out(leave_out: int | str) -> None:
     train = dict(out["train"])
     for r, v in out["val"]:
         # the last block, after a gap of one window, so train and val windows share no frame
-        assert v[-1] == target_indices(len(recs[r]), 14, 0, 7)[-1]
-        tw = set(window_indices(train[r], 14, 0).ravel().tolist())
-        assert not tw & set(window_indices(v, 14, 0).ravel().tolist())
+        assert v[-1] == spec.targets(len(recs[r]), 7)[-1]
+        tw = set(spec.indices(train[r]).ravel().tolist())
+        assert not tw & set(spec.indices(v).ravel().tolist())
         assert len(v) == pytest.approx(0.125 * (len(train[r]) + len(v)), abs=1)  # 0.1 / (0.7 + 0.1)
     with pytest.raises(ValueError, match="index 9 out of range for 4 recordings"):
         split_recordings(recs, spec, "by_recording", leave_out=9)

@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 
 from forcevision.models.base import Encoder
-from forcevision.models.weights import FreezableMixin, freeze_module
+from forcevision.models.weights import FreezableMixin, set_frozen
 from forcevision.registry import ENCODERS
 
 __all__ = ["DepthCNNEncoder", "depth_to_input"]
@@ -76,9 +76,7 @@ class DepthCNNEncoder(FreezableMixin, Encoder):
         pooling = nn.AdaptiveAvgPool2d(1) if pool == "avg" else nn.AdaptiveMaxPool2d(1)
         self.body = nn.Sequential(*layers, pooling, nn.Flatten())
         self.head = nn.Linear(chans[-1], self.out_dim)
-        self.frozen = freeze
-        if freeze:
-            freeze_module(self)
+        set_frozen(self, freeze)
 
     def forward(self, x: Tensor) -> Tensor:
         if self.input_key == "deformation":

@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 
 from forcevision.models.base import Encoder
-from forcevision.models.weights import FreezableMixin, freeze_module, load_pretrained
+from forcevision.models.weights import FreezableMixin, load_pretrained, set_frozen
 from forcevision.registry import ENCODERS
 
 __all__ = ["PointNetEncoder", "TNet"]
@@ -82,9 +82,7 @@ class PointNetEncoder(FreezableMixin, Encoder):
         self.pretrained_loaded = load_pretrained(
             self, encoder="pointnet", weights_enum=None, pretrained=False, weights_path=weights_path
         )
-        self.frozen = freeze
-        if freeze:
-            freeze_module(self)
+        set_frozen(self, freeze)
 
     def forward(self, x: Tensor) -> Tensor:
         if x.ndim != 3 or x.shape[-1] != self.in_channels:

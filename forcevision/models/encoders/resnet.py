@@ -7,7 +7,7 @@ import torchvision
 from torch import Tensor, nn
 
 from forcevision.models.base import Encoder
-from forcevision.models.weights import FreezableMixin, ImageInput, freeze_module, load_pretrained
+from forcevision.models.weights import FreezableMixin, ImageInput, load_pretrained, set_frozen
 from forcevision.registry import ENCODERS
 
 __all__ = ["ResNet18Encoder", "ResNet34Encoder", "ResNet50Encoder", "ResNetEncoder"]
@@ -53,9 +53,7 @@ class ResNetEncoder(FreezableMixin, Encoder):
         self.net = net
         if channels_last:
             self.net.to(memory_format=torch.channels_last)
-        self.frozen = freeze
-        if freeze:
-            freeze_module(self)
+        set_frozen(self, freeze)
 
     def forward(self, x: Tensor) -> Tensor:
         return self.net(self.input(x))

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from torch import Tensor, nn
 
 from forcevision.models.base import Encoder
-from forcevision.models.weights import FreezableMixin, freeze_module
+from forcevision.models.weights import FreezableMixin, set_frozen
 from forcevision.registry import ENCODERS
 
 __all__ = ["StateEncoder"]
@@ -44,9 +44,7 @@ class StateEncoder(FreezableMixin, Encoder):
             d = int(h)
         self.mlp = nn.Sequential(*layers)
         self.out_dim = d
-        self.frozen = freeze
-        if freeze:
-            freeze_module(self)
+        set_frozen(self, freeze)
 
     def forward(self, x: Tensor) -> Tensor:
         if x.ndim != 2 or x.shape[1] <= max(self.fields):

@@ -33,8 +33,8 @@ from forcevision.models.weights import (
     FreezableMixin,
     IncompatibleWeightsError,
     PretrainedWeightsUnavailable,
-    freeze_module,
     load_state_dict_file,
+    set_frozen,
 )
 from forcevision.registry import ENCODERS
 
@@ -437,9 +437,7 @@ class TimmEncoder(FreezableMixin, Encoder):
                 self.out_dim = int(self.net.eval()(self.input(probe)).shape[-1])
             self.net.train()
         self.input_spec = {"arch": arch, "feature_stage": self.feature_stage, "pool": pool, **self.input.spec}
-        self.frozen = freeze
-        if freeze:
-            freeze_module(self)
+        set_frozen(self, freeze)
 
     def forward(self, x: Tensor) -> Tensor:
         x = self.input(x)

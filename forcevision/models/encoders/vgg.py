@@ -7,7 +7,7 @@ import torchvision
 from torch import Tensor, nn
 
 from forcevision.models.base import Encoder
-from forcevision.models.weights import FreezableMixin, ImageInput, freeze_module, load_pretrained
+from forcevision.models.weights import FreezableMixin, ImageInput, load_pretrained, set_frozen
 from forcevision.registry import ENCODERS
 
 __all__ = ["VGG16Encoder"]
@@ -59,9 +59,7 @@ class VGG16Encoder(FreezableMixin, Encoder):
             self.classifier = net.classifier[: 2 if feature == "fc6" else 5]
         if channels_last:
             self.features.to(memory_format=torch.channels_last)
-        self.frozen = freeze
-        if freeze:
-            freeze_module(self)
+        set_frozen(self, freeze)
 
     def forward(self, x: Tensor) -> Tensor:
         x = self.avgpool(self.features(self.input(x)))

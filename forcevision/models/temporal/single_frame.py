@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from torch import Tensor, nn
 
-from forcevision.models.temporal._common import WindowedHead, check_positive
+from forcevision.models.temporal.windowed import WindowedHead, check_positive
 from forcevision.registry import TEMPORAL_HEADS
 
 __all__ = ["SingleFrame"]

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from torch import Tensor, nn
 
-from forcevision.models.temporal._common import WindowedHead, centred_lookahead, check_positive
+from forcevision.models.temporal.windowed import WindowedHead, centred_lookahead, check_positive
 from forcevision.registry import TEMPORAL_HEADS
 
 __all__ = ["TCN"]

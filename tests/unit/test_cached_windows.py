@@ -1,4 +1,7 @@
-"""The feature-cache loader serves windows ≥ 5× faster than the staged RPC-TCN head step consumes them."""
+"""Cached-feature windows: the staged head step reads them without encoding; both collations agree.
+
+The speed ratio of the cache loader against the head step is a benchmark: ``python bench/loader.py``.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ from torch.utils.data import default_collate
 
 from forcevision.data.datasets import WindowDataset, collate_windows
 from forcevision.data.frames import PointCloudSpec
+from forcevision.data.windows import WindowSpec
 from forcevision.models.base import Encoder
 from forcevision.registry import ENCODERS
 
@@ -50,19 +54,20 @@ def cached_rgb() -> Iterator[str]:
     ENCODERS.unregister("test_cached_rgb")
 
 
-def test_cache_loader_outpaces_head_step(cached_rgb: str) -> None:
+def test_a_staged_head_step_reads_cached_features_only(cached_rgb: str) -> None:
+    """The bench's staged step (what bench/loader.py times against the cache loader) never encodes a
+    frame and feeds the RPC-TCN head its 4608-d input. Speed itself is measured in bench/, not here:
+    a wall-clock ratio in the default suite fails on a busy machine."""
     bench = load_bench()
-    rec = bench.generated_recording(n=14 + 4 * BATCH)
+    rec = bench.generated_recording(n=14 + 2 * BATCH)
     ds = bench.cache_dataset(rec, bench.cached_features(len(rec)))
     model = {**bench.RPCTCN, "encoders": {"rgb": {"name": cached_rgb}, "points": {"name": "pointnet"}}}
     step, module = bench.head_step(model)
     assert module.estimator.fusion.out_dim == 4608  # the RPC-TCN head's input, as with VGG16
-    rates = bench.cache_vs_step(ds, step, BATCH, batches=1, rounds=3)
-    print(
-        f"\ncache loader {rates['default']:.0f} windows/s (ForceDataModule loader), {rates['numpy']:.0f} "
-        f"(collate_windows); head step {rates['step']:.0f} windows/s (batch {BATCH})"
-    )
-    assert rates["numpy"] >= 5 * rates["step"], rates
+    batch = collate_windows([ds[i] for i in range(BATCH)])
+    features = batch["features"]
+    assert features["rgb"].shape == (BATCH, 15, 4096) and features["points"].shape == (BATCH, 15, 512)
+    step(batch)  # CachedRGB.forward raises if the step tried to encode
 
 
 def test_collate_windows_matches_default_collate() -> None:
@@ -72,7 +77,11 @@ def test_collate_windows_matches_default_collate() -> None:
     for ds in (
         bench.cache_dataset(rec, feats),
         WindowDataset(
-            [rec], [(0, np.arange(7, 13))], 7, 7, keys=("rgb", "points"), points=PointCloudSpec(n=16)
+            [rec],
+            [(0, np.arange(7, 13))],
+            WindowSpec(7, 7),
+            keys=("rgb", "points"),
+            points=PointCloudSpec(n=16),
         ),
     ):
         items = [ds[i] for i in range(4)]

@@ -1,0 +1,40 @@
+# Built-in synthetic benchmark (forcevision.synth, see docs/synthetic.md). Give data.root= for a real recording.
+# synthetic_liver / synthetic_phantom pick the preset; the presets (forcevision/synth/presets.py) own the
+# per-tissue values. data.margin (optional, default 0) is documented in forcevision/lit/datamodule.py.
+root: null           # a recording folder (or a folder of recordings); null → generate the synthetic one
+format: auto         # auto | store | gao2018 | synthetic
+synthetic:            # forcevision.synth.generate_recordings arguments
+  preset: liver        # liver (soft, viscoelastic, wet) | phantom (stiffer, nearly elastic, matte)
+  n_recordings: 6      # recording i: viewpoint views[i % len(views)], instruments alternate
+  frames: 400          # per recording, 30 fps; 6 x 400 keeps `make run` within 10 minutes
+  seed: 0              # fixes everything: the same seed gives byte-identical data
+  rgb_size: 224        # RGB frames are rgb_size x rgb_size
+  depth_size: 151      # depth maps are depth_size x depth_size (uint16 mm, 0 = invalid)
+  views: null          # viewpoints to cycle (subset of [0, 1, 2, 3]); null → all four
+  n_tools: 1           # instruments pressing at once: 1 or 2
+  force_scale: 1.0     # multiplies the force range (the tissue modulus)
+  noise: true          # false → ideal sensors: no force/depth noise, no depth holes
+  rest_fraction: 0.1   # frames at rest before the first press (the real sample rests 27%: ~190 of 700)
+  elastic: false       # true → relaxation off: same scenes and presses, no hysteresis (a control)
+split:
+  method: blocked    # blocked (contiguous train | gap | val | gap | test) | random (the paper's protocol)
+                     # | by_recording (hold out named recordings) | by_meta (hold out by a Recording.meta value)
+  fractions: [0.7, 0.1, 0.2]  # by_recording/by_meta: only train:val matters, for the val block (see below)
+  seed: 0
+  gap: null          # targets dropped between blocks; null → max(window - 1, 2 * data.margin)
+  # by_recording: test = these recording names, or leave_out = one index or name (leave-one-recording-out);
+  # val = these names, else the last block of every training recording (after a gap), never test data
+  test: null         # e.g. [synth-<preset>-0-2]
+  val: null          # e.g. [synth-<preset>-0-1]; null → last block of each training recording
+  leave_out: null    # e.g. 2 or synth-<preset>-0-2
+  # by_meta: hold out every recording whose meta[key] is in test_values (and val_values → val)
+  key: null          # e.g. view, specimen, preset
+  test_values: null  # e.g. [2]
+  val_values: null   # e.g. [1]; null → last block of each training recording
+points:
+  n: 2048
+  sampling: stride   # stride (reference) | random | farthest (farthest-point, from the first valid point)
+  centring: reference  # reference (fixed constants) | per_frame (the paper's equations)
+batch_size: 32
+clip_centres: 16     # train_mode=end_to_end: target frames per clip (a clip encodes centres + window - 1 frames once)
+num_workers: 0

@@ -1,0 +1,39 @@
+# usage: python -m forcevision.ingest format=gao2018|folder|video|rosbag source=PATH out=PATH [key=value …]
+# Ingest a raw recording into the store (see docs/data-format.md): read SOURCE in FORMAT, synchronise the
+# force with the frames, write the store at OUT. The source is never modified.
+format: ???          # gao2018 | folder | video | rosbag
+source: ???          # the raw recording (folder, bag file or ROS 2 bag folder); it is only read
+out: ???             # the store folder to write; may not lie inside source or contain it
+sync:                # folder / video / rosbag: pairing frames with force samples (gao2018 pairs by index)
+  method: nearest    # nearest (closest sample) | linear (interpolated between the two bracketing samples)
+  tolerance_ms: 10   # a frame without a force sample this close (2× for linear) is dropped
+on_error: raise      # raise (stop at the first bad frame or row, naming it) | skip (drop it, count it)
+rebias:              # subtract a sensor offset from the force: give at most one of the two
+  rest_frames: null  # N → the mean force of the first N kept frames
+  value: null        # [x, y, z] → this offset, in newtons
+name: null           # the recording's name; null → the source folder's (gao2018: its id, e.g. 1-1)
+view: null           # stored in the recording's meta (e.g. top, 2); used by data.split.method=by_meta
+specimen: null       # stored in the recording's meta (e.g. liver, phantom)
+video: null          # video: the video file in SOURCE when it holds several
+show: true           # progress bar and summary table on stdout
+topics:              # rosbag: topic names
+  rgb: null          # sensor_msgs/Image or CompressedImage (required for rosbag)
+  depth: null        # sensor_msgs/Image 16UC1, mono16 or 32FC1 (required for rosbag)
+  force: null        # geometry_msgs/WrenchStamped (required for rosbag)
+  camera_info: null  # sensor_msgs/CameraInfo for the intrinsics (else intrinsics.* or SOURCE's camera.json)
+stamp: header        # rosbag: header (each message's header.stamp) | bag (the bag's receive time)
+intrinsics:          # rosbag without a camera_info topic: the depth camera's pinhole intrinsics, in pixels
+  fx: null
+  fy: null
+  cx: null
+  cy: null
+
+hydra:
+  run:               # the store goes to out; this folder only holds the ingest.log of the run
+    dir: ${oc.env:FORCEVISION_OUTPUTS,outputs}/ingest/${now:%Y-%m-%d}_${now:%H-%M-%S}
+  output_subdir: null  # no .hydra folder: the store's meta.json records what was ingested
+  job:
+    name: ingest
+    chdir: false
+  help:
+    template: ${forcevision.help:ingest}

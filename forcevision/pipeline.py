@@ -1,0 +1,312 @@
+"""The run pipeline: a resolved config → the run's parts (assembled once) → fit → evaluate → report.
+
+``assemble`` is the one place that turns a config into parts: the estimator (fine-tuned where asked, its
+standardisers fitted on training frames), the data module (split, serving cached features when staged),
+the training targets' statistics and the Lightning module. Nothing downstream patches them. ``run``
+fits, evaluates on one device and reports; ``objective`` is the value a sweep minimises (validation only).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from forcevision import discovery
+from forcevision.config import to_container
+from forcevision.data.features import FeatureCache, canonical_precision, extract_features, feature_statistics
+from forcevision.data.windows import evenly_spaced
+from forcevision.finetune import finetune_encoders, per_frame_targets
+from forcevision.lit.datamodule import ForceDataModule
+from forcevision.lit.module import ForceLitModule
+from forcevision.metrics import evaluate_arrays
+from forcevision.models.estimator import ForceEstimator
+from forcevision.models.weights import set_frozen
+from forcevision.outputs import atomic_write_text, run_output_dir
+from forcevision.reporting import baselines, prediction_rows, write_figures, write_outputs
+from forcevision.runtime import keep_freed_memory
+from forcevision.targets import TargetStatistics
+
+__all__ = [
+    "END_TO_END_STATISTICS_FRAMES",
+    "TRAIN_MODES",
+    "RunParts",
+    "assemble",
+    "evaluate",
+    "evaluation_trainer",
+    "objective",
+    "run",
+    "serve_features",
+    "spread_sample",
+]
+
+TRAIN_MODES = ("staged", "end_to_end")
+#: end_to_end: training frames encoded once (evenly spread) for the standardisers' initial statistics
+END_TO_END_STATISTICS_FRAMES = 512
+
+
+@dataclass(frozen=True)
+class RunParts:
+    """A training run's parts, built once by :func:`assemble` and not mutated afterwards."""
+
+    module: ForceLitModule
+    datamodule: ForceDataModule
+    targets: TargetStatistics
+    finetune: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @property
+    def estimator(self) -> ForceEstimator:
+        """The model (encoders, fusion, temporal head) the Lightning module trains."""
+        return self.module.estimator
+
+
+def spread_sample(frames: dict[int, np.ndarray], at_most: int) -> dict[int, np.ndarray]:
+    """At most ``at_most`` of the given frames in all, evenly spread over each recording's frames."""
+    total = sum(len(v) for v in frames.values())
+    if total <= at_most:
+        return frames
+    return {rec: evenly_spaced(idx, round(len(idx) * at_most / total)) for rec, idx in frames.items()}
+
+
+def serve_features(
+    estimator: ForceEstimator,
+    dm: ForceDataModule,
+    extract: Mapping[str, Any],
+    cache_dir: str | Path | None,
+    splits: tuple[str, ...] | None = None,
+) -> tuple[ForceDataModule, list[dict[str, np.ndarray]]]:
+    """Encode (or read from the cache) every frame the splits' windows need, as ``extract`` says; return a
+    data module that serves those features instead of raw frames (``dm`` itself is left as it was)."""
+    features = extract_features(
+        estimator,
+        dm.recordings,
+        dm.frames_needed() if splits is None else dm.frames_needed(splits),
+        dm.points,
+        batch_size=int(extract["batch_size"]),
+        device=str(extract["device"]),
+        precision=canonical_precision(extract["precision"]),
+        num_workers=int(extract.get("num_workers", 0)),
+        cache=FeatureCache(cache_dir) if extract.get("cache") and cache_dir else None,
+    )
+    served = copy.copy(dm)
+    served.use_features(features)
+    return served, features
+
+
+def _finetune(cfg: DictConfig, estimator: ForceEstimator, dm: ForceDataModule) -> dict[str, dict[str, float]]:
+    """Staged step (a): fine-tune the ``finetune.slots`` encoders on per-frame force; their summary."""
+    slots = list((cfg.get("finetune") or {}).get("slots") or [])
+    if not slots:
+        return {}
+    if cfg.train_mode != "staged":
+        raise ValueError(
+            "finetune.slots: fine-tuning before caching is staged step (a); end_to_end trains "
+            "the encoders anyway, so leave finetune.slots empty"
+        )
+    ft = cfg.finetune
+    return finetune_encoders(
+        estimator.encoders,
+        dm.recordings,
+        per_frame_targets(dm.splits["train"]),
+        per_frame_targets(dm.splits["val"]),
+        dm.points,
+        slots,
+        epochs=int(ft.epochs),
+        lr=float(ft.lr),
+        weight_decay=float(ft.weight_decay),
+        patience=int(ft.patience),
+        batch_size=int(ft.batch_size),
+        num_workers=int(cfg.data.num_workers),
+        accelerator=str(cfg.trainer.accelerator),
+        progress=bool(cfg.trainer.get("enable_progress_bar", True)),
+    )
+
+
+def assemble(cfg: DictConfig) -> RunParts:
+    """Build every part of a training run from its resolved config (staged: fill the feature cache)."""
+    if cfg.train_mode not in TRAIN_MODES:
+        raise ValueError(f"train_mode: unknown mode '{cfg.train_mode}'; valid: {', '.join(TRAIN_MODES)}")
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)  # same seed → same random init → cache hits
+    discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
+    model_cfg = to_container(cfg.model)
+    encoder_seed = cfg.get("encoder_seed")
+    estimator = ForceEstimator(**model_cfg, seed=int(cfg.seed if encoder_seed is None else encoder_seed))
+    data_cfg = to_container(cfg.data)
+    data_cfg["points"] = {**(data_cfg.get("points") or {}), "displacement": estimator.points_displacement}
+    dm = ForceDataModule(
+        data_cfg,
+        estimator.lookbehind,
+        estimator.lookahead,
+        estimator.input_keys,
+        clip_centres=int(cfg.data.clip_centres) if cfg.train_mode == "end_to_end" else None,
+    )
+    dm.setup()
+    targets = TargetStatistics.of(
+        dm.targets("train"),
+        float(cfg.metrics.bin_width),
+        normalise=bool(cfg.normalise_target),
+        inverse_bin=cfg.get("loss_weighting") == "inverse_bin",
+    )
+    finetuned = _finetune(cfg, estimator, dm)
+    if cfg.train_mode == "staged":
+        for encoder in estimator.encoders.values():
+            set_frozen(encoder)
+        dm, features = serve_features(estimator, dm, to_container(cfg.extract), cfg.paths.cache_dir)
+        statistics = feature_statistics(features, dm.training_frames())
+    else:  # end_to_end: the initial encoders' statistics over (a sample of) the training frames
+        sample = spread_sample(dm.training_frames(), END_TO_END_STATISTICS_FRAMES)
+        features = extract_features(
+            estimator,
+            dm.recordings,
+            sample,
+            dm.points,
+            batch_size=int(cfg.extract.batch_size),
+            device=str(cfg.extract.device),
+            precision="32",
+            progress=False,
+        )
+        statistics = feature_statistics(features, sample)
+    for slot, (mean, std) in statistics.items():
+        estimator.standardisers[slot].set_statistics(mean, std)
+    module = ForceLitModule(
+        model=model_cfg,
+        optim=to_container(cfg.optim),
+        loss=cfg.loss,
+        loss_weighting=str(cfg.get("loss_weighting", "none")),
+        loss_weight_scale=float(cfg.get("loss_weight_scale", 20.0)),
+        targets=targets,
+        provenance={
+            "points": data_cfg["points"],
+            "plugins": discovery.loaded_plugins(),
+            "pretrained": {slot: bool(enc.pretrained_loaded) for slot, enc in estimator.encoders.items()},
+            "extract_precision": canonical_precision(cfg.extract.precision),
+        },
+        estimator=estimator,
+    )
+    # training randomness (shuffles, dropout) starts from the seed whatever assembly drew: a cold feature
+    # cache (extraction DataLoaders draw seeds) and a warm one then train the same model
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    return RunParts(module=module, datamodule=dm, targets=targets, finetune=finetuned)
+
+
+def evaluation_trainer(accelerator: str = "auto", loggers: Any = False) -> L.Trainer:
+    """A one-device trainer for scoring: no DistributedSampler, so no window is duplicated or dropped."""
+    return L.Trainer(
+        accelerator=accelerator,
+        devices=1,
+        logger=loggers,
+        enable_checkpointing=False,
+        enable_model_summary=False,
+        enable_progress_bar=False,
+    )
+
+
+def evaluate(
+    trainer: L.Trainer, module: ForceLitModule, dm: ForceDataModule, max_abs_force: float, bin_width: float
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Score the module on the data module's evaluation splits: per-split metrics and prediction rows.
+
+    The metrics come from the collected predictions with the same code as the baselines
+    (:func:`forcevision.metrics.evaluate_arrays`), with the training split's ``max_abs_force`` as the
+    percent-of-max divisor and bin range, so a checkpoint scores the same way on any data.
+    """
+    if trainer.world_size != 1:
+        raise ValueError(
+            f"evaluate: needs a one-device trainer (this one has {trainer.world_size} processes, and its "
+            "DistributedSampler would pad the splits with duplicates); use evaluation_trainer()"
+        )
+    module.eval_splits = dm.eval_splits
+    trainer.test(module, dataloaders=dm.test_dataloader(), verbose=False)
+    results = {}
+    for split, chunks in module.eval_predictions.items():
+        if chunks:
+            ref = torch.cat([c["reference"] for c in chunks]).numpy()
+            pred = torch.cat([c["prediction"] for c in chunks]).numpy()
+            results[split] = evaluate_arrays(ref, pred, max_abs_force, bin_width)
+    rows = prediction_rows(module.eval_predictions, [r.name for r in dm.recordings])
+    return results, rows
+
+
+def objective(metrics: Mapping[str, Any], optimized_metric: str) -> float | None:
+    """The value a sweep minimises: ``optimized_metric`` (``<split>/<key>``, a validation metric) of a run.
+
+    Test metrics are refused: a sweep that minimises them selects on the test set.
+    """
+    split, _, key = str(optimized_metric).partition("/")
+    if split != "val" or not key:
+        raise ValueError(
+            f"optimized_metric: '{optimized_metric}' is not a validation metric; use val/<key>, "
+            "e.g. val/mae (a sweep must never select on the test split)"
+        )
+    value = (metrics.get(split) or {}).get(key)
+    return float(value) if value is not None and np.isfinite(value) else None
+
+
+def _instantiate_all(node: Any) -> list[Any]:
+    from hydra.utils import instantiate
+
+    if not node:
+        return []
+    return [instantiate(v) for v in node.values() if v and "_target_" in v]
+
+
+def run(cfg: DictConfig) -> dict[str, Any]:
+    """Train, evaluate val and test with the best checkpoint, write the run outputs; return metrics."""
+    started = time.perf_counter()
+    keep_freed_memory()  # no page-fault storm from re-mapped activations (forcevision/runtime.py)
+    out_dir = run_output_dir(cfg)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    parts = assemble(cfg)
+    module, dm = parts.module, parts.datamodule
+
+    from hydra.utils import instantiate
+
+    trainer: L.Trainer = instantiate(
+        cfg.trainer,
+        callbacks=_instantiate_all(cfg.get("callbacks")),
+        logger=_instantiate_all(cfg.get("logger")) or False,
+    )
+    trainer.fit(module, datamodule=dm)
+    if not trainer.is_global_zero:  # multi-process fit: rank 0 alone evaluates and writes the outputs
+        return {}
+    best = getattr(trainer.checkpoint_callback, "best_model_path", "") if trainer.checkpoint_callback else ""
+    if best:
+        state = torch.load(best, map_location=module.device, weights_only=False)["state_dict"]
+        module.load_state_dict(state)
+    results, rows = evaluate(
+        evaluation_trainer(str(cfg.trainer.accelerator)),
+        module,
+        dm,
+        parts.targets.max_abs_force,
+        parts.targets.bin_width,
+    )
+
+    metrics: dict[str, Any] = dict(results)
+    metrics["baselines"] = baselines(dm, parts.targets.max_abs_force, parts.targets.bin_width)
+    metrics["pretrained"] = dict(module.provenance["pretrained"])
+    if parts.finetune:
+        metrics["finetune"] = parts.finetune
+    metrics["max_abs_force"] = parts.targets.max_abs_force
+    metrics["split"] = {
+        "method": str(cfg.data.split.method),
+        **{s: int(sum(len(i) for _, i in dm.splits[s])) for s in ("train", "val", "test")},
+    }
+    metrics["train_mode"] = str(cfg.train_mode)
+    metrics["extract_precision"] = str(module.provenance["extract_precision"])
+    if dm.rest_sources:
+        metrics["rest_depth"] = dict(dm.rest_sources)
+    name = str(cfg.get("optimized_metric") or "val/mae")
+    metrics["optimized_metric"] = {"name": name, "value": objective(metrics, name)}
+    metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
+    figures = write_figures(out_dir, metrics, rows, list(trainer.loggers))
+    write_outputs(out_dir, metrics, rows, **({"checkpoint": Path(best)} if best else {}), **figures)
+    return metrics
