@@ -73,12 +73,19 @@ def usage(name: str) -> str:
     return "\n".join(keep) + f"\n(python -m forcevision.{name} --help lists every option)"
 
 
+#: a defaults-list entry that merges a group option into the tool's top level, e.g. ``synthetic@_here_: x``
+_HERE_ENTRY = re.compile(r"^\s*-\s*([\w/]+)@_here_\s*:\s*([\w-]+)")
+
+
 def options_text(name: str) -> str:
-    """The tool's options as written in its config: every key, default and comment, no Hydra sections."""
+    """The tool's options as written in its config: every key, default and comment, no Hydra sections;
+    options merged from a config group (``- group@_here_: option`` in its defaults) come first."""
     body = _config_text(name).splitlines()
+    merged = [m for m in (_HERE_ENTRY.match(line) for line in body) if m]
+    included = [options_text(f"{m.group(1)}/{m.group(2)}") for m in merged]
     while body and body[0].startswith("#"):
         body.pop(0)  # the header
-    kept, skipping = [], False
+    kept, skipping = [*included], False
     for line in body:
         at_top = bool(line) and not line[0].isspace()
         if at_top:

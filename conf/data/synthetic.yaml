@@ -1,21 +1,12 @@
 # Built-in synthetic benchmark (forcevision.synth, see docs/synthetic.md). Give data.root= for a real recording.
 # synthetic_liver / synthetic_phantom pick the preset; the presets (forcevision/synth/presets.py) own the
 # per-tissue values. data.margin (optional, default 0) is documented in forcevision/lit/datamodule.py.
+defaults:
+  - /synthetic@synthetic: benchmark   # data.synthetic: the generator's options (conf/synthetic/benchmark.yaml)
+  - _self_
+
 root: null           # a recording folder (or a folder of recordings); null → generate the synthetic one
 format: auto         # auto | store | gao2018 | synthetic
-synthetic:            # forcevision.synth.generate_recordings arguments
-  preset: liver        # liver (soft, viscoelastic, wet) | phantom (stiffer, nearly elastic, matte)
-  n_recordings: 6      # recording i: viewpoint views[i % len(views)], instruments alternate
-  frames: 400          # per recording, 30 fps; 6 x 400 keeps `make run` within 10 minutes
-  seed: 0              # fixes everything: the same seed gives byte-identical data
-  rgb_size: 224        # RGB frames are rgb_size x rgb_size
-  depth_size: 151      # depth maps are depth_size x depth_size (uint16 mm, 0 = invalid)
-  views: null          # viewpoints to cycle (subset of [0, 1, 2, 3]); null → all four
-  n_tools: 1           # instruments pressing at once: 1 or 2
-  force_scale: 1.0     # multiplies the force range (the tissue modulus)
-  noise: true          # false → ideal sensors: no force/depth noise, no depth holes
-  rest_fraction: 0.1   # frames at rest before the first press (the real sample rests 27%: ~190 of 700)
-  elastic: false       # true → relaxation off: same scenes and presses, no hysteresis (a control)
 split:
   method: blocked    # blocked (contiguous train | gap | val | gap | test) | random (the paper's protocol)
                      # | by_recording (hold out named recordings) | by_meta (hold out by a Recording.meta value)

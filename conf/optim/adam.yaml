@@ -1,4 +1,4 @@
-# Adam with a cosine schedule over the run (our default; the paper's protocol is optim=paper).
+# Adam with a cosine schedule over the run (our default; the paper's optimiser and split come with protocol=paper).
 name: adam
 lr: 1.0e-3
 weight_decay: 1.0e-4
