@@ -133,11 +133,12 @@ def mae_against_epoch(curves: Mapping[str, Sequence[tuple[int, float]]], split: 
 def save(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
     """Write a figure as PNG (temporary name, then rename) and close it."""
     import os
-    import tempfile
+
+    from forcevision.outputs import sibling_tempfile
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    fd, tmp = sibling_tempfile(path, suffix=".png")
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=dpi)

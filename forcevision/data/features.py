@@ -10,7 +10,6 @@ import contextlib
 import hashlib
 import json
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
@@ -24,6 +23,7 @@ from forcevision.data.deformation import REST_INPUTS, rest_fingerprint
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Recording
 from forcevision.models.estimator import ForceEstimator
+from forcevision.outputs import sibling_tempfile
 
 PRECISIONS = ("32", "bf16")
 
@@ -139,7 +139,7 @@ class FeatureCache:
     def save(self, path: Path, array: np.ndarray) -> None:
         """Write atomically (temporary name, then rename)."""
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npy", dir=path.parent)
+        fd, tmp = sibling_tempfile(path, suffix=".npy")
         try:
             with os.fdopen(fd, "wb") as fh:
                 np.save(fh, array)

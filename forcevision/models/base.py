@@ -44,7 +44,14 @@ class Fusion(nn.Module):
 
 
 class TemporalHead(nn.Module):
-    """Maps a window of fused features to the force of its target frame."""
+    """Maps a window of fused features to the force of its target frame.
+
+    Optional sequence contract: a head may define ``forward_sequence(fused: [B, L, in_dim]) →
+    [B, L − receptive_field + 1]`` that predicts every target of a long sequence at once (column ``j`` is
+    frame ``j + lookbehind``), equal to ``forward`` on each of its windows in eval mode. It lets offline
+    prediction share work between overlapping windows (the TCN runs its convolutions once over the
+    sequence). Heads without one are run on every window (``ForceEstimator.forward_sequence`` unfolds).
+    """
 
     receptive_field: int
     lookahead: int

@@ -180,6 +180,36 @@ class ForceEstimator(nn.Module):
         out[valid] = self.temporal(windows[valid]).to(out.dtype)
         return out
 
+    def forward_sequence(self, features: Mapping[str, Tensor]) -> Tensor:
+        """Raw features ``{slot: [B, L, D]}`` → normalised force of every target ``[B, L − rf + 1]``.
+
+        Standardise, fuse, then the head's ``forward_sequence`` (one pass over the sequence where the head
+        has one), else the head on every window of the sequence. ``rf`` is the head's receptive field;
+        column ``j`` is frame ``j + lookbehind``. For offline prediction over whole recordings, where
+        per-window heads repeat most of their work.
+        """
+        missing = sorted(set(self.encoders) - set(features))
+        if missing:
+            raise ValueError(
+                f"forward_sequence: no features for encoder slot(s) {missing}; give {{slot: [B, L, D]}} "
+                f"for every slot of model.encoders ({sorted(self.encoders)})"
+            )
+        fused = self.fusion(
+            {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
+        )
+        b, length, d = fused.shape
+        w = int(self.temporal.receptive_field)
+        if length < w:
+            raise ValueError(
+                f"forward_sequence: a sequence needs at least {w} frames (the head's receptive field), "
+                f"got {length}"
+            )
+        sequence = getattr(self.temporal, "forward_sequence", None)
+        if callable(sequence):
+            return sequence(fused)
+        windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2).reshape(b * (length - w + 1), w, d)
+        return self.temporal(windows).reshape(b, length - w + 1)
+
     def forward(self, batch: Mapping[str, Tensor]) -> Tensor:
         """Raw frames (or cached ``features``) → normalised force per window."""
         if "features" in batch:

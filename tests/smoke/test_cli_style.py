@@ -35,6 +35,9 @@ OPTIONS = {
     "synth": ["out: ???", "preset: liver", "n_recordings:", "frames:", "seed:", "rgb_size:", "elastic:"],
     "ablation": ["sweep: null", "sweep_dir:", "split: test", "margin: null", "dry_run:"],
     "plugins": ["json: false", "plugins:", "dirs: []"],
+    "predict": ["ckpt_path: ???", "source: ???", "out:", "threshold_n:"],
+    "stream": ["ckpt_path: ???", "source: ???", "lookahead:", "realtime:"],
+    "export": ["ckpt_path: ???", "format: onnx", "out:", "opset:"],
 }
 
 
@@ -163,7 +166,7 @@ def test_ablation_accepts_hydra_keys(tmp_path: Path) -> None:
 
 def test_console_scripts_name_every_entry_point() -> None:
     scripts = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
-    tools = ("train", "eval", "ingest", "synth", "ablation", "plugins")
+    tools = ("train", "eval", "ingest", "synth", "ablation", "plugins", "predict", "stream", "export")
     assert {f"forcevision-{t}" for t in tools} | {"forcevision"} <= set(scripts)
     for name, target in scripts.items():
         module, _, attr = target.partition(":")

@@ -102,6 +102,7 @@ def test_tcn_defaults_are_plain_yaml_values() -> None:
         "kernels": [7, 3, 3],
         "hidden": None,
         "dropout": 0.0,
+        "causal": False,
     }
 
 

@@ -26,6 +26,11 @@ class LSTMHead(WindowedHead):
     from its output at the target frame's position (index ``window − 1 − lookahead``), where the
     forward direction has seen frames up to the target and the backward one frames from it, so
     together they cover the window.
+
+    Sequence mode: the LSTM's state starts afresh at the first frame of every window, so one recurrent
+    pass over a long sequence would not give the per-window outputs (its state would carry the whole
+    past). ``forward_sequence`` therefore keeps :class:`WindowedHead`'s fallback, which unfolds the
+    sequence into windows and runs each (one window's cost per target).
     """
 
     def __init__(

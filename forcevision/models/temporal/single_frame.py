@@ -44,3 +44,8 @@ class SingleFrame(WindowedHead):
 
     def _forward_window(self, x: Tensor) -> Tensor:
         return self.mlp(x[:, 0]).squeeze(-1)
+
+    def forward_sequence(self, x: Tensor) -> Tensor:
+        """``[B, L, in_dim] → [B, L]``: the MLP on every frame (each frame is its own window)."""
+        self._check_sequence(x)
+        return self.mlp(x).squeeze(-1)

@@ -1,4 +1,4 @@
-"""Shared pieces of the built-in temporal heads: window validation and unfold-based clip mode."""
+"""Shared pieces of the built-in temporal heads: window validation, unfold-based clip and sequence modes."""
 
 from __future__ import annotations
 
@@ -32,7 +32,10 @@ class WindowedHead(TemporalHead):
 
     Subclasses implement ``_forward_window([B, receptive_field, D]) -> [B]``; this class checks the
     input shape in ``forward`` and provides ``forward_clip``, which predicts every valid target of a
-    longer clip by unfolding it into windows and reusing ``forward`` (so both paths agree).
+    longer clip by unfolding it into windows and reusing ``forward`` (so both paths agree), and
+    ``forward_sequence`` (the optional sequence contract of :class:`TemporalHead`), by default the same
+    unfolding. A head that can do better (one pass over the whole sequence, as the TCN's convolutions
+    and the single-frame MLP) overrides ``forward_sequence``.
     """
 
     in_dim: int
@@ -73,3 +76,21 @@ class WindowedHead(TemporalHead):
         windows = x.unfold(1, w, 1)  # [B, n, D, w]
         windows = windows.permute(0, 1, 3, 2).reshape(b * n, w, d)
         return self.forward(windows).reshape(b, n)
+
+    def forward_sequence(self, x: Tensor) -> Tensor:
+        """``[B, L, in_dim] → [B, L − receptive_field + 1]``: every target of a long sequence at once.
+
+        Column ``j`` is frame ``j + lookbehind``. This default unfolds the sequence into windows (as
+        ``forward_clip``), so it costs one window's forward per target; heads override it with a pass that
+        shares work between overlapping windows where that gives the same outputs.
+        """
+        return self.forward_clip(x)
+
+    def _check_sequence(self, x: Tensor) -> None:
+        """Shape checks of ``forward_sequence``: ``[B, L, in_dim]`` with L at least the receptive field."""
+        self._check_input(x)
+        if x.shape[1] < self.receptive_field:
+            raise ValueError(
+                f"{type(self).__name__}: a sequence needs at least {self.receptive_field} frames (the "
+                f"receptive field), got {x.shape[1]}"
+            )

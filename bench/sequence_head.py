@@ -1,0 +1,86 @@
+"""TCN sequence mode vs per-window forward on one long sequence: speed-up and the largest difference.
+
+    python bench/sequence_head.py [--frames 1000] [--in-dim 1792] [--repeats 5] [--threads 1]
+
+The head is the reference TCN (defaults: window 15, channels 64-128-256, kernels 7-3-3) in eval mode on
+``in_dim``-wide fused features (1792 = EfficientNet-Lite0's 1280 ⊕ PointNet's 512, the rpctcn_lite
+composition). Per window: every window of the sequence unfolded and run through ``forward`` in one batch;
+sequence: ``forward_sequence`` once. Each is timed as the best of ``repeats`` runs after a warm-up, on
+one thread by default (on a loaded machine, small multi-threaded kernels wait on each other erratically).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Callable
+from typing import Any
+
+import torch
+
+
+def _best_ms(fn: Callable[[], torch.Tensor], repeats: int) -> float:
+    """Best wall time of ``fn`` in milliseconds over ``repeats`` runs (after one warm-up run)."""
+    fn()
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best * 1e3
+
+
+def sequence_head_speed(
+    frames: int = 1000,
+    in_dim: int = 1792,
+    repeats: int = 5,
+    threads: int | None = 1,
+    head: dict[str, Any] | None = None,
+) -> dict[str, float]:
+    """Time the TCN's ``forward_sequence`` against its per-window forward on one ``frames``-long sequence.
+
+    Returns ``{speedup, max_abs_diff, sequence_ms, windows_ms, frames, in_dim, threads}`` (speed-up =
+    per-window time / sequence time; the difference is between the two paths' outputs, float32).
+    ``threads`` None keeps torch's thread count.
+    """
+    from forcevision.registry import TEMPORAL_HEADS
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    tcn = TEMPORAL_HEADS.build(head or {"name": "tcn"}, config_key="bench.head", in_dim=in_dim).eval()
+    x = torch.randn(1, frames, in_dim)
+    with torch.inference_mode():
+        sequence = tcn.forward_sequence(x)
+        windows = tcn.forward_clip(x)
+        sequence_ms = _best_ms(lambda: tcn.forward_sequence(x), repeats)
+        windows_ms = _best_ms(lambda: tcn.forward_clip(x), repeats)
+    return {
+        "speedup": windows_ms / sequence_ms,
+        "max_abs_diff": float((sequence - windows).abs().max()),
+        "sequence_ms": sequence_ms,
+        "windows_ms": windows_ms,
+        "frames": frames,
+        "in_dim": in_dim,
+        "threads": torch.get_num_threads(),
+    }
+
+
+def main() -> None:
+    """Command line: print the timing of :func:`sequence_head_speed` as JSON."""
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--frames", type=int, default=1000)
+    parser.add_argument("--in-dim", type=int, default=1792)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    args = parser.parse_args()
+    result = sequence_head_speed(args.frames, args.in_dim, args.repeats, args.threads or None)
+    print(json.dumps(result, indent=2))
+    print(f"sequence mode is {result['speedup']:.1f}x faster than per-window on {args.frames} frames")
+
+
+if __name__ == "__main__":
+    main()

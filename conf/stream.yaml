@@ -1,0 +1,31 @@
+# usage: python -m forcevision.stream ckpt_path=FILE source=DIR [lookahead=N] [realtime=true] [max_frames=N]
+# Live force estimation: replay a recording (a store or gao2018 folder, or a folder of them) frame by frame
+# through a checkpoint, as a camera would deliver it. Each frame is encoded once per encoder; a frame's force
+# comes out when the head's window around it is complete (at once for a causal head, lookahead frames later
+# for a centred one). Prints p50/p99 latency per frame and the frame rate; writes stream.csv
+# (frame, force, latency_ms) to the run folder.
+ckpt_path: ???       # the checkpoint (.ckpt) of a training run
+source: ???          # a recording folder (store or gao2018 layout), or a folder of recording folders
+recording: null      # which recording of source to replay: its name or index; null → the first
+lookahead: null      # frames an output waits for; null → the checkpoint head's (0 for a causal head);
+                     # any other value is an error (the head's window is fixed by training)
+realtime: false      # true → push each frame at its timestamp (sleeping in between), as a live camera would
+max_frames: null     # stop after N frames; null → the whole recording
+rest_frames: null    # deformation / indentation / displacement inputs: the rest depth is the per-pixel
+                     # median of the first N frames; null → of all frames (as forcevision.eval)
+device: cpu          # cpu | cuda | auto
+precision: null      # the encoders' precision: 32 | bf16; null → the checkpoint's (its extract_precision)
+channels_last: false # true → channels-last memory format for the encoders (faster convolutions on GPUs)
+threads: null        # torch CPU threads; null → torch's default (1 is steadier on a busy machine)
+plugins:
+  dirs: []           # extra plugin folders whose components the checkpoint uses
+
+hydra:
+  run:               # stream.csv and the stream.log of the run go here
+    dir: ${oc.env:FORCEVISION_OUTPUTS,outputs}/stream/${now:%Y-%m-%d}_${now:%H-%M-%S}
+  output_subdir: null  # no .hydra folder
+  job:
+    name: stream
+    chdir: false
+  help:
+    template: ${forcevision.help:stream}

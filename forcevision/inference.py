@@ -1,0 +1,317 @@
+"""Running a checkpoint outside training: inference backends and per-frame model inputs.
+
+An :class:`InferenceBackend` is what a live stream (``forcevision.stream``) and offline prediction run a
+model with: ``encode`` turns one encoder slot's model inputs into raw (unstandardised) features, ``head``
+turns windows of raw features into force in newtons. :class:`TorchBackend` runs a ``ForceLitModule``; an
+ONNX backend implements the same protocol for exported graphs. :class:`FrameConverter` (and
+:func:`frame_to_inputs`) turn one raw frame (``rgb`` uint8 HxWx3, ``depth`` uint16 HxW, ``state``) into
+each modality's model input with the training preprocessing: ``forcevision.data.frames.frame_inputs`` on
+a one-frame recording, so nothing is restated here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterable, Mapping
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+from forcevision.data.features import canonical_precision, uses_rest_depth
+from forcevision.data.frames import PointCloudSpec, frame_inputs
+from forcevision.data.recording import Intrinsics, Recording
+from forcevision.models.base import MODALITIES
+
+__all__ = [
+    "FRAME_KEYS",
+    "FrameConverter",
+    "InferenceBackend",
+    "TorchBackend",
+    "checkpoint_points",
+    "frame_to_inputs",
+    "recording_features",
+]
+
+#: the raw frame entries each modality is computed from
+FRAME_KEYS: dict[str, tuple[str, ...]] = {
+    "rgb": ("rgb",),
+    "depth": ("depth",),
+    "points": ("depth",),
+    "deformation": ("depth",),
+    "indentation": ("state",),
+    "state": ("state",),
+}
+
+
+@runtime_checkable
+class InferenceBackend(Protocol):
+    """A model as inference runs it: per-slot encoders of raw features and a head to newtons."""
+
+    slots: dict[str, str]  # encoder slot -> modality (input_key)
+    lookbehind: int
+    lookahead: int
+
+    def encode(self, slot: str, x: torch.Tensor) -> torch.Tensor:
+        """``[N, ...]`` model input of ``slots[slot]`` → ``[N, D]`` raw features."""
+        ...
+
+    def head(self, features: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """``{slot: [B, W, D]}`` raw features of ``B`` windows → ``[B]`` force in newtons."""
+        ...
+
+
+def checkpoint_points(module: Any) -> PointCloudSpec:
+    """The point-cloud spec a checkpoint was trained with (``provenance["points"]``), for the same clouds.
+
+    A checkpoint without one (built outside the pipeline) gets the default spec, with the displacement
+    channel if its points encoder reads one.
+    """
+    recorded = (getattr(module, "provenance", None) or {}).get("points")
+    if recorded:
+        return PointCloudSpec.from_config(recorded)
+    return PointCloudSpec(displacement=bool(module.estimator.points_displacement))
+
+
+class TorchBackend:
+    """An :class:`InferenceBackend` on a ``ForceLitModule`` (``forcevision.eval.load_checkpoint`` gives one).
+
+    The module is put in eval mode and runs under ``torch.inference_mode`` on the device it is on (move it
+    first). ``precision="bf16"`` runs the encoders under bf16 autocast, as the staged feature extraction
+    (``extract.precision``) does; the head always runs in float32. ``channels_last`` converts the encoders'
+    4-D weights and image inputs to the channels-last memory format (faster convolutions on GPUs).
+    """
+
+    def __init__(self, module: Any, precision: str = "32", channels_last: bool = False) -> None:
+        self.module = module.eval()
+        self.estimator = module.estimator
+        self.precision = canonical_precision(precision)
+        self.channels_last = bool(channels_last)
+        self.slots: dict[str, str] = {slot: enc.input_key for slot, enc in self.estimator.encoders.items()}
+        self.lookbehind: int = int(self.estimator.lookbehind)
+        self.lookahead: int = int(self.estimator.lookahead)
+        #: the checkpoint's point-cloud spec (read by the stream to build clouds as in training)
+        self.points: PointCloudSpec = checkpoint_points(module)
+        self.device = next(iter(module.parameters()), torch.empty(0)).device
+        if self.channels_last:
+            for enc in self.estimator.encoders.values():
+                enc.to(memory_format=torch.channels_last)
+
+    @property
+    def receptive_field(self) -> int:
+        """Frames in one window of the head: ``lookbehind + 1 + lookahead``."""
+        return self.lookbehind + 1 + self.lookahead
+
+    def _autocast(self) -> contextlib.AbstractContextManager[Any]:
+        if self.precision == "bf16":
+            return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    def encode(self, slot: str, x: torch.Tensor) -> torch.Tensor:
+        """``[N, ...]`` model input of the slot's modality → ``[N, D]`` raw float32 features (device)."""
+        if slot not in self.slots:
+            raise ValueError(
+                f"encode: unknown encoder slot '{slot}'; the checkpoint has {sorted(self.slots)}"
+            )
+        with torch.inference_mode(), self._autocast():
+            x = x.to(self.device, non_blocking=True)
+            if self.channels_last and x.dim() == 4:
+                x = x.contiguous(memory_format=torch.channels_last)
+            return self.estimator.encoders[slot](x).float()
+
+    def _on_device(self, features: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        missing = sorted(set(self.slots) - set(features))
+        if missing:
+            raise ValueError(
+                f"features: no features for encoder slot(s) {missing} (needs {sorted(self.slots)})"
+            )
+        return {slot: features[slot].to(self.device) for slot in self.slots}
+
+    def _newtons(self, normalised: torch.Tensor) -> torch.Tensor:
+        return (normalised * self.module.target_std + self.module.target_mean).float()
+
+    def head(self, features: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """``{slot: [B, W, D]}`` raw features → ``[B]`` newtons: standardise, fuse, head, de-normalise."""
+        with torch.inference_mode():
+            return self._newtons(self.estimator.head(self._on_device(features)))
+
+    def sequence(self, features: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """``{slot: [1, L, D]}`` raw features of one sequence → ``[L − rf + 1]`` newtons of every target.
+
+        Entry ``j`` is frame ``j + lookbehind``; ``rf`` is the head's receptive field. One pass of the
+        head's ``forward_sequence`` where it has one (the TCN), else every window.
+        """
+        feats = self._on_device(features)
+        batch = {slot: f.shape[0] for slot, f in feats.items() if f.dim() != 3 or f.shape[0] != 1}
+        if batch:
+            raise ValueError(
+                f"sequence: expected features [1, L, D] per slot (one sequence), got batch sizes {batch}"
+            )
+        with torch.inference_mode():
+            return self._newtons(self.estimator.forward_sequence(feats))[0]
+
+
+def _intrinsics(value: Intrinsics | Mapping[str, float] | None) -> Intrinsics | None:
+    if value is None or isinstance(value, Intrinsics):
+        return value
+    try:
+        return Intrinsics(**{k: float(value[k]) for k in ("fx", "fy", "cx", "cy")})
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"intrinsics: expected fx, fy, cx, cy (pixels), got {value!r}") from exc
+
+
+class FrameConverter:
+    """One raw frame → each modality's model input ``[1, ...]``, with the training preprocessing.
+
+    ``keys`` are the modalities the model reads. ``points`` is the checkpoint's point-cloud spec
+    (``provenance["points"]``); ``rest_depth`` (``[h, w]`` in depth units, 0 = invalid) is needed by the
+    ``deformation`` and ``indentation`` inputs and by clouds with a displacement channel; ``intrinsics``
+    (of the depth image) by ``points`` and ``indentation``; ``meta`` holds what ``indentation`` reads
+    (``camera_from_specimen``, ``state_fields``). Requirements are checked here, once, naming the argument.
+    The converter keeps one one-frame recording, so what is derived from the rest depth (the rest surface
+    of ``indentation``) is built once, not per frame.
+    """
+
+    def __init__(
+        self,
+        keys: Iterable[str],
+        points: PointCloudSpec | Mapping[str, Any] | None = None,
+        rest_depth: np.ndarray | None = None,
+        intrinsics: Intrinsics | Mapping[str, float] | None = None,
+        depth_scale: float = 0.001,
+        meta: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.keys = tuple(sorted(set(keys)))
+        unknown = [k for k in self.keys if k not in MODALITIES]
+        if unknown:
+            raise ValueError(f"keys: unknown modality {unknown}; valid: {', '.join(MODALITIES)}")
+        self.points = points if isinstance(points, PointCloudSpec) else PointCloudSpec.from_config(points)
+        self.intrinsics = _intrinsics(intrinsics)
+        self.depth_scale = float(depth_scale)
+        self.meta = dict(meta or {})
+        #: the raw frame entries the modalities need, e.g. ("depth", "rgb")
+        self.frame_keys = tuple(sorted({f for k in self.keys for f in FRAME_KEYS[k]}))
+        rest_users = [k for k in self.keys if uses_rest_depth(k, self.points)]
+        if rest_users and rest_depth is None:
+            raise ValueError(
+                f"rest_depth: the checkpoint's encoders read {rest_users}, computed from the rest-state "
+                "depth; give rest_depth= ([h, w] in depth units, e.g. forcevision.data.deformation."
+                "estimate_rest_depth of the recording's frames)"
+            )
+        self.rest_depth = None if rest_depth is None else np.asarray(rest_depth)
+        if self.rest_depth is not None and self.rest_depth.ndim != 2:
+            raise ValueError(f"rest_depth: expected [h, w] depth, got shape {self.rest_depth.shape}")
+        geometric = [k for k in self.keys if k in ("points", "indentation")]
+        if geometric and self.intrinsics is None:
+            raise ValueError(
+                f"intrinsics: the checkpoint's encoders read {geometric}, which back-project depth; give "
+                "intrinsics= (the depth image's fx, fy, cx, cy in pixels, e.g. recording.intrinsics)"
+            )
+        self._recording: Recording | None = None
+
+    def _arrays(self, frame: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        """The frame's entries as one-frame stacks, checked; placeholders for entries the model ignores."""
+        missing = [k for k in self.frame_keys if frame.get(k) is None]
+        if missing:
+            raise ValueError(
+                f"frame: no {missing[0]!r} entry, but the checkpoint's encoders read {list(self.keys)} and "
+                f"need {list(self.frame_keys)} in every frame (the frame has {sorted(frame)})"
+            )
+        out = {
+            "rgb": np.zeros((1, 1, 1, 3), np.uint8),
+            "depth": np.zeros((1, 1, 1), np.uint16),
+            "state": None,
+        }
+        if "rgb" in self.frame_keys:
+            rgb = np.asarray(frame["rgb"])
+            if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[-1] != 3:
+                raise ValueError(
+                    f"frame['rgb']: expected uint8 [H, W, 3] in RGB order, got {rgb.dtype} {rgb.shape}"
+                )
+            out["rgb"] = rgb[None]
+        if "depth" in self.frame_keys:
+            depth = np.asarray(frame["depth"])
+            if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.number):
+                raise ValueError(
+                    f"frame['depth']: expected [H, W] depth in depth_scale units (uint16), got "
+                    f"{depth.dtype} {depth.shape}"
+                )
+            if self.rest_depth is not None and depth.shape != self.rest_depth.shape:
+                raise ValueError(
+                    f"frame['depth']: shape {depth.shape} differs from rest_depth's {self.rest_depth.shape}"
+                )
+            out["depth"] = depth[None]
+        if "state" in self.frame_keys:
+            state = np.asarray(frame["state"], dtype=np.float32)
+            if state.ndim != 1:
+                raise ValueError(
+                    f"frame['state']: expected a 1-D robot state vector, got shape {state.shape}"
+                )
+            out["state"] = state[None]
+        return out
+
+    def _one_frame_recording(self, arrays: Mapping[str, np.ndarray | None]) -> Recording:
+        rec = self._recording
+        if rec is None:
+            rec = Recording(
+                name="stream",
+                rgb=arrays["rgb"],
+                depth=arrays["depth"],
+                force=np.zeros((1, 3), np.float32),
+                t=np.zeros(1, np.int64),
+                intrinsics=self.intrinsics or Intrinsics(1.0, 1.0, 0.0, 0.0),
+                depth_scale=self.depth_scale,
+                state=arrays["state"],
+                meta=self.meta,
+                rest_depth=self.rest_depth,
+            )
+            self._recording = rec
+            return rec
+        rec.rgb, rec.depth, rec.state = arrays["rgb"], arrays["depth"], arrays["state"]
+        return rec
+
+    def __call__(self, frame: Mapping[str, Any]) -> dict[str, torch.Tensor]:
+        """``{modality: Tensor[1, ...]}`` for one raw frame (a mapping with ``rgb``, ``depth``, ``state``)."""
+        recording = self._one_frame_recording(self._arrays(frame))
+        inputs = frame_inputs(recording, np.zeros(1, np.int64), self.keys, self.points)
+        return {key: torch.from_numpy(value) for key, value in inputs.items()}
+
+
+def frame_to_inputs(
+    frame: Mapping[str, Any],
+    points: PointCloudSpec | Mapping[str, Any] | None,
+    rest_depth: np.ndarray | None,
+    keys: Iterable[str],
+    *,
+    intrinsics: Intrinsics | Mapping[str, float] | None = None,
+    depth_scale: float = 0.001,
+    meta: Mapping[str, Any] | None = None,
+) -> dict[str, torch.Tensor]:
+    """One raw frame → ``{modality: Tensor[1, ...]}`` for ``keys``, preprocessed as in training.
+
+    A one-off :class:`FrameConverter`; for a stream of frames keep one converter instead (it builds what
+    depends only on the rest depth once).
+    """
+    return FrameConverter(keys, points, rest_depth, intrinsics, depth_scale, meta)(frame)
+
+
+def recording_features(
+    backend: InferenceBackend,
+    recording: Recording,
+    points: PointCloudSpec | None = None,
+    batch_size: int = 64,
+) -> dict[str, torch.Tensor]:
+    """Raw features of every frame of a recording, ``{slot: [1, T, D]}``, each frame encoded once.
+
+    The offline counterpart of a stream (``TorchBackend.sequence`` takes them); ``points`` defaults to the
+    backend's (the checkpoint's) spec. A recording whose encoders need its rest depth must have one set.
+    """
+    spec = points or getattr(backend, "points", None) or PointCloudSpec()
+    n = len(recording)
+    out: dict[str, list[torch.Tensor]] = {slot: [] for slot in backend.slots}
+    for start in range(0, n, batch_size):
+        frames = np.arange(start, min(start + batch_size, n), dtype=np.int64)
+        inputs = frame_inputs(recording, frames, set(backend.slots.values()), spec)
+        for slot, key in backend.slots.items():
+            out[slot].append(backend.encode(slot, torch.from_numpy(inputs[key])))
+    return {slot: torch.cat(parts)[None] for slot, parts in out.items()}

@@ -1,0 +1,287 @@
+"""Live force estimation, one frame at a time: ``python -m forcevision.stream ckpt_path=<file> source=<dir>``.
+
+:class:`StreamingPredictor` takes raw frames as a camera delivers them and gives each frame's force as soon
+as the head's window around it is complete: at once for a causal head (lookahead 0), ``lookahead`` frames
+later for a centred one. Every frame is encoded exactly once per encoder slot; a ring buffer keeps the raw
+features of the last ``receptive_field`` frames for the head. The command line replays a recording through
+it (at the recording's frame rate with ``realtime=true``), prints latency percentiles and the frame rate,
+and writes ``stream.csv`` (frame, force, latency_ms) to its run folder. A Hydra app on ``conf/stream.yaml``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+
+from forcevision.data.frames import PointCloudSpec
+from forcevision.data.recording import Intrinsics, Recording
+from forcevision.hydra_app import run_app
+from forcevision.inference import FrameConverter, InferenceBackend
+
+__all__ = ["Prediction", "PushTiming", "StreamingPredictor", "main", "recording_frame", "run"]
+
+
+@dataclass(frozen=True)
+class PushTiming:
+    """Wall time of one ``push`` of frame ``frame`` in ms: input preparation, encoders, head, and the total.
+
+    ``head_ms`` is ~0 for the pushes that only fill the window.
+    """
+
+    frame: int
+    prepare_ms: float
+    encode_ms: float
+    head_ms: float
+    total_ms: float
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The force (newtons) of frame ``frame`` (0 = the first pushed) and the latency of the push giving it.
+
+    ``latency_ms`` is compute time only; a centred head's output also waits ``lookahead`` frame intervals
+    for the future frames of its window.
+    """
+
+    frame: int
+    force: float
+    latency_ms: float
+    timing: PushTiming
+
+
+class StreamingPredictor:
+    """Frame in, force out: ``push(frame)`` → :class:`Prediction` of the frame that just became predictable.
+
+    ``backend`` is an :class:`~forcevision.inference.InferenceBackend` (``TorchBackend(load_checkpoint(p))``
+    or an ONNX one). ``lookahead`` None takes the head's; any other value must equal it (the head's window
+    is fixed by training: a causal output needs a causal head, e.g. ``model/temporal=tcn_causal``).
+    ``points`` defaults to the backend's ``points`` (the checkpoint's spec); ``rest_depth``,
+    ``intrinsics``, ``depth_scale`` and ``meta`` describe the camera and scene as
+    :class:`~forcevision.inference.FrameConverter` takes them.
+
+    The first ``receptive_field − 1`` pushes return None (the window fills up); then every push returns
+    the force of frame ``pushed − 1 − lookahead``. ``reset()`` starts a new stream.
+    """
+
+    def __init__(
+        self,
+        backend: InferenceBackend,
+        lookahead: int | None = None,
+        *,
+        points: PointCloudSpec | Mapping[str, Any] | None = None,
+        rest_depth: np.ndarray | None = None,
+        intrinsics: Intrinsics | Mapping[str, float] | None = None,
+        depth_scale: float = 0.001,
+        meta: Mapping[str, Any] | None = None,
+    ) -> None:
+        head_lookahead = int(backend.lookahead)
+        if lookahead is not None and int(lookahead) != head_lookahead:
+            raise ValueError(
+                f"lookahead: the checkpoint's head needs {head_lookahead} future frame(s) per window "
+                f"(lookbehind {backend.lookbehind}), so its outputs cannot come {lookahead} frame(s) after "
+                "their frame; leave lookahead unset, or train a head with that lookahead (for 0: a causal "
+                "head, e.g. model/temporal=tcn_causal)"
+            )
+        self.backend = backend
+        self.slots = dict(backend.slots)
+        self.lookahead = head_lookahead
+        self.lookbehind = int(backend.lookbehind)
+        self.receptive_field = self.lookbehind + 1 + self.lookahead
+        spec = points if points is not None else getattr(backend, "points", None)
+        self.converter = FrameConverter(self.slots.values(), spec, rest_depth, intrinsics, depth_scale, meta)
+        self._buffers: dict[str, torch.Tensor] = {}
+        self.pushed = 0
+        self.last_timing: PushTiming | None = None
+
+    @property
+    def waits_for(self) -> int:
+        """Future frames an output waits for (its lookahead): 0 for a causal head."""
+        return self.lookahead
+
+    def describe(self) -> str:
+        """One line: the window, what an output waits for, and the frames the model reads."""
+        return (
+            f"window of {self.receptive_field} frames ({self.lookbehind} past, {self.lookahead} future): the "
+            f"first output after {self.receptive_field} frames, then one per frame, each {self.lookahead} "
+            f"frame(s) behind the newest; reads {list(self.converter.frame_keys)} of each frame"
+        )
+
+    def reset(self) -> None:
+        """Forget the buffered frames (a new stream starts at frame 0)."""
+        self._buffers.clear()
+        self.pushed = 0
+        self.last_timing = None
+
+    def _store(self, slot: str, feature: torch.Tensor) -> None:
+        """Write one frame's raw features ``[1, D]`` into the slot's ring buffer."""
+        if feature.dim() != 2 or feature.shape[0] != 1:
+            raise ValueError(
+                f"backend.encode('{slot}', …) returned shape {tuple(feature.shape)}; expected [1, D]"
+            )
+        buf = self._buffers.get(slot)
+        if buf is None:
+            buf = feature.new_zeros(self.receptive_field, feature.shape[1])
+            self._buffers[slot] = buf
+        buf[self.pushed % self.receptive_field] = feature[0]
+
+    def _window(self) -> dict[str, torch.Tensor]:
+        """The buffered features in time order, ``{slot: [1, receptive_field, D]}`` (oldest first)."""
+        shift = self.pushed % self.receptive_field  # slot of the oldest frame once the newest is written
+        return {slot: torch.roll(buf, -shift, dims=0)[None] for slot, buf in self._buffers.items()}
+
+    @staticmethod
+    def _sync(tensors: Sequence[torch.Tensor]) -> None:
+        """Wait for queued GPU work so that the timings measure it."""
+        for t in tensors:
+            if t.is_cuda:
+                torch.cuda.synchronize(t.device)
+                return
+
+    def push(self, frame: Mapping[str, Any]) -> Prediction | None:
+        """Add the next frame; the force of the frame whose window it completes, or None while filling up."""
+        start = time.perf_counter()
+        inputs = self.converter(frame)
+        prepared = time.perf_counter()
+        with torch.inference_mode():
+            features = [self.backend.encode(slot, inputs[key]) for slot, key in self.slots.items()]
+            for slot, feature in zip(self.slots, features, strict=True):
+                self._store(slot, feature)
+            self._sync(features)
+            encoded = time.perf_counter()
+            self.pushed += 1
+            force = None
+            if self.pushed >= self.receptive_field:
+                force = float(self.backend.head(self._window())[0])
+        done = time.perf_counter()
+        timing = PushTiming(
+            frame=self.pushed - 1,
+            prepare_ms=(prepared - start) * 1e3,
+            encode_ms=(encoded - prepared) * 1e3,
+            head_ms=(done - encoded) * 1e3,
+            total_ms=(done - start) * 1e3,
+        )
+        self.last_timing = timing
+        if force is None:
+            return None
+        index = self.pushed - 1 - self.lookahead
+        return Prediction(frame=index, force=force, latency_ms=timing.total_ms, timing=timing)
+
+
+def recording_frame(recording: Recording, i: int) -> dict[str, Any]:
+    """Frame ``i`` of a recording as a camera would deliver it: rgb, depth (raw units), state, t (ns)."""
+    frame: dict[str, Any] = {"rgb": recording.rgb[i], "depth": recording.depth[i], "t": int(recording.t[i])}
+    if recording.state is not None:
+        frame["state"] = recording.state[i]
+    return frame
+
+
+def _pick(recordings: Sequence[Recording], which: Any) -> Recording:
+    """The recording named (or indexed) by ``recording``; the first when None."""
+    if which is None:
+        return recordings[0]
+    names = [r.name for r in recordings]
+    if str(which) in names:
+        return recordings[names.index(str(which))]
+    if isinstance(which, int) and 0 <= which < len(recordings):
+        return recordings[which]
+    raise ValueError(f"recording: no recording {which!r} in source; it holds {names}")
+
+
+def _rest_depth(recording: Recording, frames: int | None) -> np.ndarray:
+    """The recording's rest depth: its own, else the per-pixel median of its first ``frames`` (None: all)."""
+    from forcevision.data.deformation import estimate_rest_depth
+
+    if recording.rest_depth is not None:
+        return recording.rest_depth
+    n = len(recording) if frames is None else int(frames)
+    if n < 1:
+        raise ValueError(f"rest_frames: must be a positive number of frames, got {frames}")
+    return estimate_rest_depth(recording.depth, np.arange(min(n, len(recording))))
+
+
+def _percentile(values: Sequence[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values, dtype=np.float64), q)) if values else float("nan")
+
+
+def run(cfg: DictConfig) -> int:
+    """Hydra task: replay ``cfg.source`` through a StreamingPredictor; print latency and fps, write stream.csv."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from forcevision import discovery
+    from forcevision.data.features import resolve_device, uses_rest_depth
+    from forcevision.data.loading import load_recordings
+    from forcevision.eval import load_checkpoint
+    from forcevision.inference import TorchBackend
+    from forcevision.outputs import atomic_write_text
+
+    if cfg.threads is not None:
+        torch.set_num_threads(int(cfg.threads))
+    discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
+    module = load_checkpoint(cfg.ckpt_path).to(resolve_device(str(cfg.device)))
+    precision = cfg.precision or module.provenance["extract_precision"]
+    backend = TorchBackend(module, precision=str(precision), channels_last=bool(cfg.channels_last))
+    recording = _pick(load_recordings({"root": str(cfg.source)}), cfg.recording)
+    needs_rest = any(uses_rest_depth(key, backend.points) for key in backend.slots.values())
+    predictor = StreamingPredictor(
+        backend,
+        lookahead=cfg.lookahead,
+        rest_depth=_rest_depth(recording, cfg.rest_frames) if needs_rest else None,
+        intrinsics=recording.intrinsics,
+        depth_scale=recording.depth_scale,
+        meta=recording.meta,
+    )
+    n = len(recording) if cfg.max_frames is None else min(int(cfg.max_frames), len(recording))
+    if n < 1:
+        raise ValueError(f"max_frames: must be a positive number of frames, got {cfg.max_frames}")
+    t = recording.t.astype(np.int64)
+    interval_s = float(np.median(np.diff(t[:n]))) * 1e-9 if n > 1 else float("nan")
+    print(f"{recording.name}: {n} frames at {1 / interval_s:.1f} fps; {predictor.describe()}")
+    rows: list[Prediction] = []
+    timings: list[PushTiming] = []
+    start = time.perf_counter()
+    for i in range(n):
+        if cfg.realtime:
+            delay = (t[i] - t[0]) * 1e-9 - (time.perf_counter() - start)
+            if delay > 0:
+                time.sleep(delay)
+        out = predictor.push(recording_frame(recording, i))
+        timings.append(predictor.last_timing)
+        if out is not None:
+            rows.append(out)
+    elapsed = time.perf_counter() - start
+    text = io.StringIO()
+    writer = csv.writer(text, lineterminator="\n")
+    writer.writerow(["frame", "force", "latency_ms"])
+    writer.writerows([p.frame, f"{p.force:.6g}", f"{p.latency_ms:.3f}"] for p in rows)
+    path = atomic_write_text(f"{HydraConfig.get().runtime.output_dir}/stream.csv", text.getvalue())
+    total = [tm.total_ms for tm in timings]
+    print(
+        f"latency per frame: p50 {_percentile(total, 50):.2f} ms, p99 {_percentile(total, 99):.2f} ms "
+        f"(encode p50 {_percentile([tm.encode_ms for tm in timings], 50):.2f} ms, head p50 "
+        f"{_percentile([p.timing.head_ms for p in rows], 50):.2f} ms); "
+        f"{n / max(elapsed, 1e-9):.1f} fps over {n} frames "
+        f"({'real time' if cfg.realtime else 'as fast as possible'})"
+    )
+    wait = predictor.waits_for
+    print(
+        f"each output waits for {wait} future frame(s) ({wait * interval_s * 1e3:.0f} ms at the recording's "
+        f"rate) plus the latency; {len(rows)} outputs → {path}"
+    )
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry point (Hydra, ``conf/stream.yaml``); ``argv`` defaults to ``sys.argv[1:]``; the exit code."""
+    return run_app("stream", run, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
