@@ -13,58 +13,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
-from collections.abc import Callable
-from typing import Any
 
 import torch
 
 
-def _best_ms(fn: Callable[[], torch.Tensor], repeats: int) -> float:
-    """Best wall time of ``fn`` in milliseconds over ``repeats`` runs (after one warm-up run)."""
-    fn()
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best * 1e3
-
-
 def sequence_head_speed(
-    frames: int = 1000,
-    in_dim: int = 1792,
-    repeats: int = 5,
-    threads: int | None = 1,
-    head: dict[str, Any] | None = None,
+    frames: int = 1000, in_dim: int = 1792, repeats: int = 5, threads: int | None = 1
 ) -> dict[str, float]:
-    """Time the TCN's ``forward_sequence`` against its per-window forward on one ``frames``-long sequence.
-
-    Returns ``{speedup, max_abs_diff, sequence_ms, windows_ms, frames, in_dim, threads}`` (speed-up =
-    per-window time / sequence time; the difference is between the two paths' outputs, float32).
-    ``threads`` None keeps torch's thread count.
-    """
-    from forcevision.registry import TEMPORAL_HEADS
+    """:func:`forcevision.bench.sequence_head_speed` on ``threads`` torch threads (None: torch's default)."""
+    from forcevision.bench import sequence_head_speed as measure
 
     if threads is not None:
         torch.set_num_threads(threads)
-    torch.manual_seed(0)
-    tcn = TEMPORAL_HEADS.build(head or {"name": "tcn"}, config_key="bench.head", in_dim=in_dim).eval()
-    x = torch.randn(1, frames, in_dim)
-    with torch.inference_mode():
-        sequence = tcn.forward_sequence(x)
-        windows = tcn.forward_clip(x)
-        sequence_ms = _best_ms(lambda: tcn.forward_sequence(x), repeats)
-        windows_ms = _best_ms(lambda: tcn.forward_clip(x), repeats)
-    return {
-        "speedup": windows_ms / sequence_ms,
-        "max_abs_diff": float((sequence - windows).abs().max()),
-        "sequence_ms": sequence_ms,
-        "windows_ms": windows_ms,
-        "frames": frames,
-        "in_dim": in_dim,
-        "threads": torch.get_num_threads(),
-    }
+    return {**measure(frames, in_dim, repeats), "threads": torch.get_num_threads()}
 
 
 def main() -> None:

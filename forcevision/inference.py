@@ -78,23 +78,41 @@ class TorchBackend:
 
     The module is put in eval mode and runs under ``torch.inference_mode`` on the device it is on (move it
     first). ``precision="bf16"`` runs the encoders under bf16 autocast, as the staged feature extraction
-    (``extract.precision``) does; the head always runs in float32. ``channels_last`` converts the encoders'
-    4-D weights and image inputs to the channels-last memory format (faster convolutions on GPUs).
+    (``extract.precision``) does, with their weights cast to bf16 once (so autocast does not re-cast
+    VGG16's 138 M weights on every call: 1.7× faster at batch 1 on this CPU); a mapping gives each slot
+    its own (e.g. ``{"rgb": "bf16", "points": "32"}``: bf16 quantises random PointNet features). The
+    head always runs in float32. ``channels_last`` converts the encoders' 4-D weights and image inputs to
+    the channels-last memory format (faster convolutions with oneDNN and on GPUs).
     """
 
-    def __init__(self, module: Any, precision: str = "32", channels_last: bool = False) -> None:
+    def __init__(
+        self, module: Any, precision: str | Mapping[str, str] = "32", channels_last: bool = False
+    ) -> None:
         self.module = module.eval()
         self.estimator = module.estimator
-        self.precision = canonical_precision(precision)
-        self.channels_last = bool(channels_last)
         self.slots: dict[str, str] = {slot: enc.input_key for slot, enc in self.estimator.encoders.items()}
+        if isinstance(precision, Mapping):
+            unknown = sorted(set(precision) - set(self.slots))
+            if unknown:
+                raise ValueError(
+                    f"precision: unknown encoder slot '{unknown[0]}'; slots: {sorted(self.slots)}"
+                )
+            wanted = {slot: str(precision.get(slot, "32")) for slot in self.slots}
+        else:
+            wanted = {slot: str(precision) for slot in self.slots}
+        #: the encoders' precision per slot ("32" | "bf16")
+        self.precisions: dict[str, str] = {slot: canonical_precision(p) for slot, p in wanted.items()}
+        self.precision = "bf16" if "bf16" in self.precisions.values() else "32"
+        self.channels_last = bool(channels_last)
         self.lookbehind: int = int(self.estimator.lookbehind)
         self.lookahead: int = int(self.estimator.lookahead)
         #: the checkpoint's point-cloud spec (read by the stream to build clouds as in training)
         self.points: PointCloudSpec = checkpoint_points(module)
         self.device = next(iter(module.parameters()), torch.empty(0)).device
-        if self.channels_last:
-            for enc in self.estimator.encoders.values():
+        for slot, enc in self.estimator.encoders.items():
+            if self.precisions[slot] == "bf16":
+                enc.to(torch.bfloat16)
+            if self.channels_last:
                 enc.to(memory_format=torch.channels_last)
 
     @property
@@ -102,8 +120,8 @@ class TorchBackend:
         """Frames in one window of the head: ``lookbehind + 1 + lookahead``."""
         return self.lookbehind + 1 + self.lookahead
 
-    def _autocast(self) -> contextlib.AbstractContextManager[Any]:
-        if self.precision == "bf16":
+    def _autocast(self, slot: str) -> contextlib.AbstractContextManager[Any]:
+        if self.precisions[slot] == "bf16":
             return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
         return contextlib.nullcontext()
 
@@ -113,7 +131,7 @@ class TorchBackend:
             raise ValueError(
                 f"encode: unknown encoder slot '{slot}'; the checkpoint has {sorted(self.slots)}"
             )
-        with torch.inference_mode(), self._autocast():
+        with torch.inference_mode(), self._autocast(slot):
             x = x.to(self.device, non_blocking=True)
             if self.channels_last and x.dim() == 4:
                 x = x.contiguous(memory_format=torch.channels_last)

@@ -300,17 +300,26 @@ def read_source(source: Source, cfg: DictConfig, module: ForceLitModule) -> Reco
 def window_predictions(
     module: ForceLitModule, dm: ForceDataModule, device: torch.device
 ) -> dict[str, np.ndarray]:
-    """The head on every window the data module serves (cached features): ``frame`` and ``force`` (N).
-
-    The one prediction step: a sequence-level pass, or a head that gives an interval (``lower`` and
-    ``upper``, N, become predictions.csv columns), plugs in here.
+    """The head over every target of the recording in one sequence-level pass (``forward_sequence``: the
+    TCN runs fully convolutionally, equal to per-window within 1e-5) on the cached features: ``frame``
+    and ``force`` (N). A head that gives an interval (``lower`` and ``upper``, N, become predictions.csv
+    columns) plugs in here.
     """
     module.to(device).eval()
     frames, forces = [], []
-    for batch in dm.loader("all"):
-        features = {slot: f.to(device) for slot, f in batch["features"].items()}
-        forces.append(module({"features": features}).float().cpu().numpy().reshape(-1))
-        frames.append(batch["frame"].numpy())
+    with torch.inference_mode():
+        for rec, targets in dm.splits["all"]:
+            if not len(targets):
+                continue
+            first, last = int(targets[0]) - dm.spec.lookbehind, int(targets[-1]) + dm.spec.lookahead
+            features = {
+                slot: torch.as_tensor(np.asarray(f[first : last + 1]), dtype=torch.float32)[None].to(device)
+                for slot, f in dm.features[rec].items()
+            }
+            normalised = module.estimator.forward_sequence(features)[0]
+            force = normalised * module.target_std + module.target_mean
+            frames.append(np.asarray(targets))
+            forces.append(force.float().cpu().numpy().reshape(-1))
     if not frames:
         return {"frame": np.zeros(0, np.int64), "force": np.zeros(0, np.float32)}
     return {"frame": np.concatenate(frames), "force": np.concatenate(forces)}

@@ -105,7 +105,9 @@ def test_test_learning_curve_is_opt_in_and_leaves_training_unchanged(tmp_path):
 
     over = [*TRAIN, f"paths.cache_dir={tmp_path / 'cache'}"]
     without = run(compose_train(over, tmp_path / "without"))
-    with_test = run(compose_train([*over, "callbacks.learning_curves.score_splits=[test]"], tmp_path / "with"))
+    with_test = run(
+        compose_train([*over, "callbacks.learning_curves.score_splits=[test]"], tmp_path / "with")
+    )
     lines = (tmp_path / "with" / "curves.csv").read_text().splitlines()
     assert lines[0] == "epoch,train_mae,val_mae,test_mae" and len(lines) == 1 + 2
     assert all(float(x) >= 0 for x in lines[1].split(",")[1:])
@@ -122,7 +124,9 @@ def test_checkpoint_carries_the_extraction_precision_and_eval_reuses_it(tmp_path
     cache = f"paths.cache_dir={tmp_path / 'cache'}"
     trained = run(compose_train([*TRAIN, "extract.precision=bf16", cache], tmp_path / "train"))
     ckpt = tmp_path / "train" / "checkpoints" / "best.ckpt"
-    assert torch.load(ckpt, weights_only=False)["hyper_parameters"]["provenance"]["extract_precision"] == "bf16"
+    assert (
+        torch.load(ckpt, weights_only=False)["hyper_parameters"]["provenance"]["extract_precision"] == "bf16"
+    )
     assert trained["extract_precision"] == "bf16"
     same = fv_eval.run(
         compose_train(

@@ -157,7 +157,9 @@ def test_pointnet_with_displacement_reads_four_channels_and_the_data_follow(comp
     )
     parts = assemble(cfg)
     module, dm = parts.module, parts.datamodule
-    assert dm.points.displacement and module.provenance["points"]["displacement"] is True  # derived, not written
+    assert (
+        dm.points.displacement and module.provenance["points"]["displacement"] is True
+    )  # derived, not written
     assert set(dm.rest_sources.values()) == {"train"}
     batch = dm.dataset("train")[0]
     assert batch["features"]["points"].shape[-1] == module.estimator.out_dims["points"]

@@ -1,0 +1,21 @@
+# usage: python -m forcevision.bench [quick=true] [out=bench.json] [docs=docs/performance.md] [key=value …]
+# One inference benchmark (issue 11): encode once per frame vs once per window, the sequence-level TCN,
+# all-in streaming fps (lite0 + PointNet + causal TCN; the paper's VGG16 RPC-TCN), VGG16 against the bf16
+# matmul rate, ONNX agreement and latency. Side by side in one run: read the ratios, not the absolute times.
+source: ../shared/data/gao2018-liver-1-1   # frames decoded from these PNGs; a missing folder → synthetic frames
+frames: 140          # frames streamed per composition (the first 20 warm up and are not counted)
+extract_frames: 80   # frames of the once-per-frame vs once-per-window comparison
+quick: false         # true → tiny sizes (a smoke run of every measurement, numbers meaningless)
+threads: null        # torch CPU threads; null → torch's default
+out: bench.json      # the results (JSON)
+docs: null           # a markdown file whose <!-- bench:start --> … <!-- bench:end --> section gets the tables
+
+hydra:
+  run:
+    dir: ${oc.env:FORCEVISION_OUTPUTS,outputs}/bench/${now:%Y-%m-%d}_${now:%H-%M-%S}
+  output_subdir: null
+  job:
+    name: bench
+    chdir: false
+  help:
+    template: ${forcevision.help:bench}

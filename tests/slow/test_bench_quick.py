@@ -1,0 +1,30 @@
+"""The whole inference benchmark runs end to end (quick sizes) and writes every acceptance key."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+KEYS = (
+    "extract_speedup",
+    "sequence_head_speedup",
+    "sequence_head_max_abs_diff",
+    "stream_fps_lite_pointnet_causal",
+    "stream_fps_rpctcn_vgg16",
+    "vgg16_fraction_of_matmul_peak",
+    "onnx_max_abs_diff",
+)
+
+
+def test_quick_bench_writes_every_key(tmp_path):
+    from forcevision.bench import main
+
+    out = tmp_path / "bench.json"
+    assert main(["quick=true", f"out={out}", f"hydra.run.dir={tmp_path / 'run'}"]) == 0
+    result = json.loads(out.read_text())
+    for key in KEYS:
+        assert isinstance(result[key], float) and result[key] > 0, key
+    assert result["sequence_head_max_abs_diff"] <= 1e-5 and result["onnx_max_abs_diff"] <= 1e-4

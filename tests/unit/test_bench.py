@@ -1,0 +1,51 @@
+"""forcevision.bench: the tables it writes into docs, and its pieces on tiny inputs (no timing asserted)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from forcevision import bench
+
+RESULT = {
+    "extract": {"speedup": 12.3, "frames": 80},
+    "sequence_head_speedup": 16.0,
+    "sequence_head_max_abs_diff": 2e-8,
+    "stream_fps_lite_pointnet_causal": 70.0,
+    "stream_fps_rpctcn_vgg16": 16.0,
+    "streams": {"lite_pointnet_causal": {"fps_p99": 50.0}, "rpctcn_vgg16": {"fps_p99": 12.0}},
+    "vgg16_fraction_of_matmul_peak": 0.45,
+    "vgg16": {"bf16_gflops": 800.0, "bf16_relative_feature_difference": 0.007},
+    "matmul_bf16_gflops": 1780.0,
+    "onnx_max_abs_diff": 1e-5,
+    "onnx": {"graphs": {"head": {"ort_vs_torch_latency_ratio": 0.6}}},
+}
+
+
+def test_tables_go_between_the_markers_and_nothing_else_changes(tmp_path):
+    doc = tmp_path / "performance.md"
+    doc.write_text(f"# Performance\nbefore\n{bench.START}\nold table\n{bench.END}\nafter\n")
+    bench._write_docs(doc, bench.tables(RESULT))
+    text = doc.read_text()
+    assert text.startswith("# Performance\nbefore\n") and text.endswith("\nafter\n")
+    assert "old table" not in text and "| `extract_speedup`" in text and "12.3×" in text
+    assert "70.0 / 50.0 fps" in text and "0.45 (800 / 1780 GFLOP/s)" in text
+    fresh = tmp_path / "new.md"
+    bench._write_docs(fresh, "| a |")
+    assert fresh.read_text() == f"\n\n{bench.START}\n| a |\n{bench.END}\n"
+
+
+def test_sequence_head_measure_reports_agreement():
+    out = bench.sequence_head_speed(frames=64, in_dim=32, repeats=1)
+    assert out["max_abs_diff"] <= 1e-5 and out["frames"] == 64 and math.isfinite(out["speedup"])
+
+
+def test_flop_count_of_a_known_layer():
+    import torch
+
+    conv = torch.nn.Sequential(
+        torch.nn.Conv2d(3, 8, 3, padding=1), torch.nn.Flatten(), torch.nn.Linear(8 * 16, 4)
+    )
+    flops = bench._flops(conv, torch.zeros(1, 3, 4, 4))
+    assert flops == pytest.approx(2 * (8 * 16 * 27) + 2 * 4 * 128)
