@@ -172,15 +172,18 @@ def stream_rate(
     precision: str | Mapping[str, str] = "32",
     channels_last: bool = False,
     warmup: int = 20,
+    device: str = "cpu",
 ) -> dict[str, float]:
     """All-in streaming rate: for every frame, decode its PNGs and ``push`` it (points, encoders, head).
 
-    Returns fps at the median and p99 per-frame time, their ms, and the wait (lookahead frames).
+    Returns fps at the median and p99 per-frame time, their ms, and the wait (lookahead frames). On a
+    GPU each push ends in a host copy of the force, so the time includes the synchronisation.
     """
     from forcevision.inference import TorchBackend
     from forcevision.stream import StreamingPredictor
 
-    backend = TorchBackend(_module(model), precision=precision, channels_last=channels_last)
+    module = _module(model).to(device)
+    backend = TorchBackend(module, precision=precision, channels_last=channels_last)
     predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics)
     times = []
     for i, frame in enumerate(frames):
@@ -406,6 +409,13 @@ def run(cfg: DictConfig) -> int:
             RPCTCN_VGG16, frames, rec, precision={"rgb": "bf16"}, channels_last=True, warmup=warmup
         ),
     }
+    if torch.cuda.is_available():  # the same streams on the GPU (batch 1, synchronised per frame)
+        result["streams_gpu"] = {
+            "lite_pointnet_causal": stream_rate(LITE_POINTNET_CAUSAL, frames, rec, warmup=warmup, device="cuda"),
+            "rpctcn_vgg16": stream_rate(
+                RPCTCN_VGG16, frames, rec, precision={"rgb": "bf16"}, warmup=warmup, device="cuda"
+            ),
+        }
     result["stream_fps_lite_pointnet_causal"] = result["streams"]["lite_pointnet_causal"]["fps_p50"]
     result["stream_fps_rpctcn_vgg16"] = result["streams"]["rpctcn_vgg16"]["fps_p50"]
     result["onnx"] = onnx_agreement(LITE_POINTNET_CAUSAL, runs=3 if quick else 20)
