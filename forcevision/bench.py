@@ -372,6 +372,9 @@ def _write_docs(path: Path, text: str) -> None:
 
 def run(cfg: DictConfig) -> int:
     """Hydra task: every measurement, then bench.json (and the docs tables)."""
+    from forcevision.runtime import keep_freed_memory
+
+    keep_freed_memory()  # as training does: PointNet's 8 MB activations re-mapped per call cost 2× here
     threads = cfg.get("threads")
     if threads:
         torch.set_num_threads(int(threads))

@@ -213,6 +213,9 @@ def _percentile(values: Sequence[float], q: float) -> float:
 
 def run(cfg: DictConfig) -> int:
     """Hydra task: replay ``cfg.source`` through a StreamingPredictor; print latency and fps, write stream.csv."""
+    from forcevision.runtime import keep_freed_memory
+
+    keep_freed_memory()  # no page-fault storm from large activations re-mapped on every push
     from hydra.core.hydra_config import HydraConfig
 
     from forcevision import discovery
