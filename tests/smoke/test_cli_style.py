@@ -38,6 +38,7 @@ OPTIONS = {
     "predict": ["ckpt_path: ???", "source: ???", "out:", "threshold_n:"],
     "stream": ["ckpt_path: ???", "source: ???", "lookahead:", "realtime:"],
     "export": ["ckpt_path: ???", "format: onnx", "out:", "opset:"],
+    "bench": ["source:", "frames:", "quick: false", "out: bench.json", "docs: null"],
 }
 
 
