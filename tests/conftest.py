@@ -58,3 +58,20 @@ def compose(tmp_path):
 requires_shared = pytest.mark.skipif(
     not LIVER_SAMPLE.is_dir(), reason=f"the shared real sample is absent ({LIVER_SAMPLE})"
 )
+
+
+def tiny_recording(n: int, name: str = "r", **meta: object):
+    """A recording of ``n`` 2×2 frames with zero force (splits, windows and datasets need no pixels)."""
+    import numpy as np
+
+    from forcevision.data.recording import Intrinsics, Recording
+
+    return Recording(
+        name=name,
+        rgb=np.zeros((n, 2, 2, 3), np.uint8),
+        depth=np.zeros((n, 2, 2), np.uint16),
+        force=np.zeros((n, 3), np.float32),
+        t=np.arange(n, dtype=np.int64),
+        intrinsics=Intrinsics(1.0, 1.0, 0.0, 0.0),
+        meta=dict(meta),
+    )

@@ -5,21 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.splits import split_recordings
 from forcevision.data.windows import WindowSpec
 from forcevision.lit.datamodule import ForceDataModule
-
-
-def _rec(n: int, name: str = "r") -> Recording:
-    return Recording(
-        name=name,
-        rgb=np.zeros((n, 2, 2, 3), np.uint8),
-        depth=np.zeros((n, 2, 2), np.uint16),
-        force=np.zeros((n, 3), np.float32),
-        t=np.arange(n, dtype=np.int64),
-        intrinsics=Intrinsics(1.0, 1.0, 0.0, 0.0),
-    )
+from tests.conftest import tiny_recording
 
 
 def test_offsets_indices_and_span_agree() -> None:
@@ -58,7 +47,7 @@ def test_check_targets_names_recording_and_frame() -> None:
 
 
 def test_data_module_margin_defaults_to_zero_and_is_an_override() -> None:
-    recs = [_rec(120, "a")]
+    recs = [tiny_recording(120, "a")]
     cfg = {"split": "all", "batch_size": 4}
     dm = ForceDataModule(cfg, 2, 0, ["rgb"], recordings=recs, max_abs_force=1.0)
     dm.setup()
@@ -74,7 +63,7 @@ def test_data_module_margin_defaults_to_zero_and_is_an_override() -> None:
 @pytest.mark.parametrize("margin", [0, 7])
 def test_default_gap_covers_the_window_and_the_margin(margin: int) -> None:
     spec = WindowSpec(7, 7)
-    out = split_recordings([_rec(300)], spec, "blocked", margin=margin)
+    out = split_recordings([tiny_recording(300)], spec, "blocked", margin=margin)
     frames = {k: set(spec.indices(v[0][1]).ravel().tolist()) for k, v in out.items()}
     assert not frames["train"] & frames["val"] and not frames["val"] & frames["test"]
     wide = WindowSpec(2 * margin, 0)  # the longest window a margin aligns: it must not leak either

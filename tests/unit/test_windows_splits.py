@@ -6,23 +6,12 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from forcevision.data.recording import Intrinsics, Recording
+from forcevision.data.recording import Recording
 from forcevision.data.splits import blocked_split, random_split, split_recordings
 from forcevision.data.windows import WindowSpec
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.synth.generate import generate_recordings
-
-
-def _rec(n: int, name: str = "r", **meta: object) -> Recording:
-    return Recording(
-        name=name,
-        rgb=np.zeros((n, 2, 2, 3), np.uint8),
-        depth=np.zeros((n, 2, 2), np.uint16),
-        force=np.zeros((n, 3), np.float32),
-        t=np.arange(n, dtype=np.int64),
-        intrinsics=Intrinsics(1.0, 1.0, 0.0, 0.0),
-        meta=dict(meta),
-    )
+from tests.conftest import tiny_recording
 
 
 @pytest.mark.parametrize(("lb", "la", "margin"), [(14, 0, 0), (7, 7, 0), (3, 2, 7), (0, 0, 0), (14, 0, 20)])
@@ -104,7 +93,7 @@ def test_random_split_sizes_and_seed() -> None:
 
 
 def test_split_recordings() -> None:
-    recs = [_rec(300, "a"), _rec(200, "b")]
+    recs = [tiny_recording(300, "a"), tiny_recording(200, "b")]
     spec = WindowSpec(14, 0)
     out = split_recordings(recs, spec, "blocked", margin=7, fractions=(0.7, 0.1, 0.2), seed=0)
     assert set(out) == {"train", "val", "test"}
@@ -119,14 +108,14 @@ def test_split_recordings() -> None:
             assert r1 == r2
             np.testing.assert_array_equal(i1, i2)
     with pytest.raises(ValueError, match="recording 'c'"):
-        split_recordings([_rec(20, "c")], spec, "blocked")
+        split_recordings([tiny_recording(20, "c")], spec, "blocked")
     with pytest.raises(ValueError, match="split method"):
         split_recordings(recs, spec, "bogus")
 
 
 def _recs4() -> list[Recording]:
     views = [0, 1, 2, 1]
-    return [_rec(120 + 20 * i, f"r{i}", view=views[i], specimen=f"s{i % 2}") for i in range(4)]
+    return [tiny_recording(120 + 20 * i, f"r{i}", view=views[i], specimen=f"s{i % 2}") for i in range(4)]
 
 
 def _index(out: dict[str, list[tuple[int, np.ndarray]]]) -> dict[str, list[int]]:
@@ -203,7 +192,7 @@ def test_held_out_empty_sets_are_errors() -> None:
         ValueError, match="by_meta split: test is empty because data.split.test_values is empty"
     ):
         split_recordings(recs, spec, "by_meta", key="view", test_values=[])
-    short = [*recs[:2], _rec(10, "short", view=5)]
+    short = [*recs[:2], tiny_recording(10, "short", view=5)]
     with pytest.raises(
         ValueError, match=r"test is empty because its recordings \['short'\] have no target frame"
     ):
