@@ -14,7 +14,12 @@ max_frames: null     # stop after N frames; null → the whole recording
 rest_frames: null    # deformation / indentation / displacement inputs: the rest depth is the per-pixel
                      # median of the first N frames; null → of all frames (as forcevision.eval)
 device: cpu          # cpu | cuda | auto
-precision: null      # the encoders' precision: 32 | bf16; null → the checkpoint's (its extract_precision)
+precision: null      # the encoders' precision: 32 | bf16, or per slot ({rgb: 32, points: bf16});
+                     # null → the checkpoint's (its extract_precision)
+onnx: null           # an export folder of this checkpoint (python -m forcevision.export): run its graphs in
+                     # onnxruntime instead of torch
+onnx_slots: null     # with onnx: the encoder slots (and `head`) run in onnxruntime, the rest in torch, e.g.
+                     # [rgb, head]; null → every slot and the head
 channels_last: false # true → channels-last memory format for the encoders (faster convolutions on GPUs)
 threads: null        # torch CPU threads; null → torch's default (1 is steadier on a busy machine)
 plugins:

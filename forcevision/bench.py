@@ -165,6 +165,24 @@ def _decode(frame: Mapping[str, str]) -> dict[str, np.ndarray]:
     return {"rgb": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), "depth": depth}
 
 
+def _onnx_export(module: Any, directory: Path) -> Path:
+    """Export an (untrained) module's encoders and head to ONNX under ``directory``; the export folder."""
+    import lightning as L
+
+    from forcevision.export import export_checkpoint
+
+    trainer = L.Trainer(
+        logger=False, enable_checkpointing=False, enable_progress_bar=False, accelerator="cpu"
+    )
+    trainer.strategy.connect(module)
+    ckpt = directory / "model.ckpt"
+    trainer.save_checkpoint(ckpt)
+    export_checkpoint(
+        ckpt, directory / "onnx", check=False, shapes={"rgb": [3, 224, 224], "depth": [151, 151]}
+    )
+    return directory / "onnx"
+
+
 def stream_rate(
     model: Mapping[str, Any],
     frames: Sequence[Mapping[str, str]],
@@ -173,24 +191,37 @@ def stream_rate(
     channels_last: bool = False,
     warmup: int = 20,
     device: str = "cpu",
-) -> dict[str, float]:
+    onnx_slots: Sequence[str] = (),
+) -> dict[str, Any]:
     """All-in streaming rate: for every frame, decode its PNGs and ``push`` it (points, encoders, head).
 
-    Returns fps at the median and p99 per-frame time, their ms, and the wait (lookahead frames). On a
-    GPU each push ends in a host copy of the force, so the time includes the synchronisation.
+    ``onnx_slots`` (encoder slots and/or ``head``) run in onnxruntime (fp32, from an export of the same
+    module), the rest in torch at ``precision``. Returns fps at the median and p99 per-frame time, their
+    ms, the wait (lookahead frames) and the forces (to compare configurations). On a GPU each push ends
+    in a host copy of the force, so the time includes the synchronisation.
     """
-    from forcevision.inference import TorchBackend
+    from forcevision.inference import SlotBackends, TorchBackend
     from forcevision.stream import StreamingPredictor
 
     module = _module(model).to(device)
-    backend = TorchBackend(module, precision=precision, channels_last=channels_last)
-    predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics)
-    times = []
-    for i, frame in enumerate(frames):
-        start = time.perf_counter()
-        predictor.push(_decode(frame))
-        if i >= warmup:
-            times.append(time.perf_counter() - start)
+    backend: Any = TorchBackend(module, precision=precision, channels_last=channels_last)
+    with tempfile.TemporaryDirectory(prefix="forcevision-bench-stream-") as tmp:
+        if onnx_slots:
+            from forcevision.export import OnnxBackend
+
+            mixed = set(onnx_slots) != {*backend.slots, "head"}
+            onnx = OnnxBackend(_onnx_export(_module(model), Path(tmp)), spinning=not mixed)
+            encoders = {slot: onnx for slot in backend.slots if slot in onnx_slots}
+            backend = SlotBackends(encoders, head=onnx if "head" in onnx_slots else backend, default=backend)
+        predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics)
+        times, forces = [], []
+        for i, frame in enumerate(frames):
+            start = time.perf_counter()
+            out = predictor.push(_decode(frame))
+            if i >= warmup:
+                times.append(time.perf_counter() - start)
+            if out is not None:
+                forces.append(out.force)
     p50, p99 = float(np.percentile(times, 50)) * 1e3, float(np.percentile(times, 99)) * 1e3
     return {
         "fps_p50": 1e3 / p50,
@@ -199,7 +230,60 @@ def stream_rate(
         "ms_p99": p99,
         "frames": len(times),
         "lookahead_frames": backend.lookahead,
+        "precision": dict(backend.precisions) if hasattr(backend, "precisions") else precision,
+        "onnx_slots": list(onnx_slots),
+        "channels_last": channels_last,
+        "forces": forces,
     }
+
+
+def difference_to(reference: Mapping[str, Any], other: Mapping[str, Any]) -> dict[str, float]:
+    """How far a stream's forces are from a reference stream's over the same frames (same weights):
+    the largest absolute difference, and it over the reference forces' spread (std over frames)."""
+    ref, out = np.asarray(reference["forces"], float), np.asarray(other["forces"], float)
+    diff = float(np.abs(ref - out).max()) if len(ref) else float("nan")
+    spread = float(ref.std()) if len(ref) > 1 else float("nan")
+    return {"max_abs_diff": diff, "relative_to_spread": diff / spread if spread > 0 else float("nan")}
+
+
+#: streaming configurations timed per composition: (name, torch precision per slot, channels_last,
+#: slots in onnxruntime). The first of each is the fp32 reference the others are compared with.
+STREAM_CONFIGS: dict[str, list[tuple[str, dict[str, str], bool, tuple[str, ...]]]] = {
+    "lite_pointnet_causal": [
+        ("torch fp32", {}, True, ()),
+        ("onnxruntime fp32", {}, False, ("rgb", "points", "head")),
+        ("onnxruntime lite0 + head, torch PointNet bf16", {"points": "bf16"}, False, ("rgb", "head")),
+        ("torch, PointNet bf16", {"points": "bf16"}, True, ()),
+    ],
+    "rpctcn_vgg16": [
+        ("torch VGG16 bf16", {"rgb": "bf16"}, True, ()),
+        ("torch VGG16 bf16, PointNet bf16", {"rgb": "bf16", "points": "bf16"}, True, ()),
+    ],
+}
+
+
+def stream_comparison(
+    name: str, model: Mapping[str, Any], frames: Sequence[Mapping[str, str]], recording: Any, warmup: int
+) -> dict[str, Any]:
+    """Every configuration of :data:`STREAM_CONFIGS` ``[name]``, side by side: rates, and each one's force
+    difference to the first; ``best`` names the fastest at the median."""
+    runs: dict[str, dict[str, Any]] = {}
+    for label, precision, channels_last, onnx_slots in STREAM_CONFIGS[name]:
+        runs[label] = stream_rate(
+            model,
+            frames,
+            recording,
+            precision=precision,
+            channels_last=channels_last,
+            warmup=warmup,
+            onnx_slots=onnx_slots,
+        )
+    reference = next(iter(runs.values()))
+    for run in runs.values():
+        run["difference_to_first"] = difference_to(reference, run)
+        run.pop("forces")
+    best = max(runs, key=lambda k: runs[k]["fps_p50"])
+    return {"configs": runs, "best": best, "fps_p50": runs[best]["fps_p50"], "fps_p99": runs[best]["fps_p99"]}
 
 
 def extract_speedup(
@@ -326,12 +410,12 @@ def tables(result: Mapping[str, Any]) -> str:
         ("`sequence_head_speedup` (TCN, 1000 frames)", f"{r['sequence_head_speedup']:.1f}×", "≥ 5×"),
         ("`sequence_head_max_abs_diff`", f"{r['sequence_head_max_abs_diff']:.1e}", "≤ 1e-5"),
         (
-            "`stream_fps_lite_pointnet_causal` p50 / p99",
+            f"`stream_fps_lite_pointnet_causal` p50 / p99 ({r['streams']['lite_pointnet_causal']['best']})",
             f"{r['stream_fps_lite_pointnet_causal']:.1f} / {r['streams']['lite_pointnet_causal']['fps_p99']:.1f} fps",
             "≥ 60 fps p50",
         ),
         (
-            "`stream_fps_rpctcn_vgg16` p50 / p99 (VGG16 bf16 weights + channels_last)",
+            f"`stream_fps_rpctcn_vgg16` p50 / p99 ({r['streams']['rpctcn_vgg16']['best']}, channels_last)",
             f"{r['stream_fps_rpctcn_vgg16']:.1f} / {r['streams']['rpctcn_vgg16']['fps_p99']:.1f} fps",
             "≥ 15 fps p50",
         ),
@@ -356,7 +440,24 @@ def tables(result: Mapping[str, Any]) -> str:
         )
         for name, g in r["onnx"]["graphs"].items()
     ]
-    return _table(rows)
+    return _table(rows) + "\n\n" + stream_table(r["streams"])
+
+
+def stream_table(streams: Mapping[str, Any]) -> str:
+    """Every streaming configuration: fps p50 / p99, and its force difference to the composition's first
+    (fp32) configuration, as the largest |Δ| over the first's spread of forces."""
+    lines = [
+        "| composition | configuration | fps p50 | fps p99 | max \\|Δforce\\| ÷ spread vs first |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for name, stream in streams.items():
+        for label, run in stream["configs"].items():
+            diff = run["difference_to_first"]["relative_to_spread"]
+            lines.append(
+                f"| {name} | {label} | {run['fps_p50']:.1f} | {run['fps_p99']:.1f} | "
+                f"{'—' if label == next(iter(stream['configs'])) else f'{diff:.1e}'} |"
+            )
+    return "\n".join(lines)
 
 
 def _write_docs(path: Path, text: str) -> None:
@@ -407,18 +508,22 @@ def run(cfg: DictConfig) -> int:
     result["extract_speedup"] = result["extract"]["speedup"]
     warmup = 4 if quick else 20
     result["streams"] = {
-        "lite_pointnet_causal": stream_rate(LITE_POINTNET_CAUSAL, frames, rec, warmup=warmup),
-        "rpctcn_vgg16": stream_rate(
-            RPCTCN_VGG16, frames, rec, precision={"rgb": "bf16"}, channels_last=True, warmup=warmup
+        "lite_pointnet_causal": stream_comparison(
+            "lite_pointnet_causal", LITE_POINTNET_CAUSAL, frames, rec, warmup
         ),
+        "rpctcn_vgg16": stream_comparison("rpctcn_vgg16", RPCTCN_VGG16, frames, rec, warmup),
     }
     if torch.cuda.is_available():  # the same streams on the GPU (batch 1, synchronised per frame)
         result["streams_gpu"] = {
-            "lite_pointnet_causal": stream_rate(LITE_POINTNET_CAUSAL, frames, rec, warmup=warmup, device="cuda"),
+            "lite_pointnet_causal": stream_rate(
+                LITE_POINTNET_CAUSAL, frames, rec, warmup=warmup, device="cuda"
+            ),
             "rpctcn_vgg16": stream_rate(
                 RPCTCN_VGG16, frames, rec, precision={"rgb": "bf16"}, warmup=warmup, device="cuda"
             ),
         }
+        for stream in result["streams_gpu"].values():
+            stream.pop("forces")
     result["stream_fps_lite_pointnet_causal"] = result["streams"]["lite_pointnet_causal"]["fps_p50"]
     result["stream_fps_rpctcn_vgg16"] = result["streams"]["rpctcn_vgg16"]["fps_p50"]
     result["onnx"] = onnx_agreement(LITE_POINTNET_CAUSAL, runs=3 if quick else 20)

@@ -401,14 +401,23 @@ def _export_graph(
 
 
 def ort_session(
-    path: str | os.PathLike[str], threads: int | None = None, providers: Sequence[str] | None = None
+    path: str | os.PathLike[str],
+    threads: int | None = None,
+    providers: Sequence[str] | None = None,
+    spinning: bool = True,
 ) -> Any:
-    """An onnxruntime session on ``path`` with ``threads`` intra-op threads (default: torch's count)."""
+    """An onnxruntime session on ``path`` with ``threads`` intra-op threads (default: torch's count).
+
+    ``spinning=False`` stops its threads busy-waiting between runs: needed where torch runs other work on
+    the same cores (a mixed backend), whose threads the spinning would otherwise starve.
+    """
     ort = _onnxruntime()
     options = ort.SessionOptions()
     options.intra_op_num_threads = int(threads or torch.get_num_threads())
     options.inter_op_num_threads = 1
     options.log_severity_level = 3
+    if not spinning:
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return ort.InferenceSession(
         str(path), sess_options=options, providers=list(providers or ["CPUExecutionProvider"])
     )
@@ -739,7 +748,8 @@ class OnnxBackend:
 
     The same methods as the streaming predictor's torch backend: ``slots`` (slot → modality),
     ``lookbehind``, ``lookahead``. ``threads``: intra-op threads per session (default torch's count);
-    ``providers``: onnxruntime execution providers (default CPU).
+    ``providers``: onnxruntime execution providers (default CPU); ``spinning``: as :func:`ort_session`
+    (False when torch shares the cores, as in :class:`~forcevision.inference.SlotBackends`).
     """
 
     def __init__(
@@ -747,6 +757,7 @@ class OnnxBackend:
         export_dir: str | os.PathLike[str],
         threads: int | None = None,
         providers: Sequence[str] | None = None,
+        spinning: bool = True,
     ) -> None:
         self.export_dir = Path(export_dir)
         self.manifest = read_manifest(self.export_dir)
@@ -755,10 +766,12 @@ class OnnxBackend:
         self.lookahead: int = int(self.manifest["lookahead"])
         self.receptive_field: int = int(self.manifest["receptive_field"])
         self._encoders = {
-            s: ort_session(self.export_dir / i["file"], threads, providers)
+            s: ort_session(self.export_dir / i["file"], threads, providers, spinning)
             for s, i in self.manifest["slots"].items()
         }
-        self._head = ort_session(self.export_dir / self.manifest["head"]["file"], threads, providers)
+        self._head = ort_session(
+            self.export_dir / self.manifest["head"]["file"], threads, providers, spinning
+        )
 
     def encode(self, slot: str, x: Tensor) -> Tensor:
         """``[N, ...]`` model input of ``slot`` (as the data delivers it) → raw features ``[N, D]``."""

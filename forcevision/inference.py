@@ -27,6 +27,7 @@ __all__ = [
     "FRAME_KEYS",
     "FrameConverter",
     "InferenceBackend",
+    "SlotBackends",
     "TorchBackend",
     "checkpoint_points",
     "frame_to_inputs",
@@ -167,6 +168,56 @@ class TorchBackend:
             )
         with torch.inference_mode():
             return self._newtons(self.estimator.forward_sequence(feats))[0]
+
+
+class SlotBackends:
+    """One model run by several backends: each encoder slot by its own, the head by ``head``.
+
+    E.g. ``SlotBackends({"rgb": onnx}, head=onnx, default=torch)`` runs the image encoder and the head in
+    onnxruntime and the PointNet slot in torch (bf16 where ``torch`` was made so); the backends must come
+    from the same checkpoint (their slots, lookbehind and lookahead are checked to agree). ``points`` is
+    the first backend's that has one (a torch backend carries the checkpoint's spec).
+    """
+
+    def __init__(
+        self,
+        encoders: Mapping[str, InferenceBackend],
+        head: InferenceBackend,
+        default: InferenceBackend | None = None,
+    ) -> None:
+        fallback = default or head
+        unknown = sorted(set(encoders) - set(head.slots))
+        if unknown:
+            raise ValueError(
+                f"SlotBackends: unknown encoder slot(s) {unknown}; the head reads {sorted(head.slots)}"
+            )
+        self._encoders = {slot: encoders.get(slot, fallback) for slot in head.slots}
+        for backend in {id(b): b for b in [head, fallback, *self._encoders.values()]}.values():
+            same = (dict(backend.slots), int(backend.lookbehind), int(backend.lookahead))
+            if same != (dict(head.slots), int(head.lookbehind), int(head.lookahead)):
+                raise ValueError(
+                    "SlotBackends: the backends disagree on slots or window "
+                    f"({same} vs {(dict(head.slots), head.lookbehind, head.lookahead)}); "
+                    "they must run the same checkpoint"
+                )
+        self._head = head
+        self.slots: dict[str, str] = dict(head.slots)
+        self.lookbehind: int = int(head.lookbehind)
+        self.lookahead: int = int(head.lookahead)
+        self.receptive_field: int = self.lookbehind + 1 + self.lookahead
+        self.points = next(
+            (b.points for b in [fallback, head, *self._encoders.values()] if getattr(b, "points", None)), None
+        )
+
+    def encode(self, slot: str, x: torch.Tensor) -> torch.Tensor:
+        """``[N, ...]`` model input of ``slot`` → ``[N, D]`` raw features, by the slot's backend."""
+        if slot not in self._encoders:
+            raise ValueError(f"encode: unknown encoder slot '{slot}'; slots: {sorted(self._encoders)}")
+        return self._encoders[slot].encode(slot, x)
+
+    def head(self, features: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """``{slot: [B, W, D]}`` raw features → ``[B]`` newtons, by the head's backend."""
+        return self._head.head(features)
 
 
 def _intrinsics(value: Intrinsics | Mapping[str, float] | None) -> Intrinsics | None:

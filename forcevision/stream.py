@@ -207,6 +207,39 @@ def _rest_depth(recording: Recording, frames: int | None) -> np.ndarray:
     return estimate_rest_depth(recording.depth, np.arange(min(n, len(recording))))
 
 
+def stream_backend(module: Any, cfg: DictConfig) -> InferenceBackend:
+    """The backend ``cfg`` asks for: torch at ``precision`` (a string or per slot), or the ``onnx`` export's
+    graphs for ``onnx_slots`` (default all, and the head) with torch for the rest."""
+    from omegaconf import OmegaConf
+
+    from forcevision.inference import SlotBackends, TorchBackend
+
+    precision = cfg.precision or module.provenance["extract_precision"]
+    if OmegaConf.is_config(precision):
+        precision = OmegaConf.to_container(precision)
+    torch_backend = TorchBackend(
+        module,
+        precision=precision if isinstance(precision, Mapping) else str(precision),
+        channels_last=bool(cfg.channels_last),
+    )
+    if not cfg.get("onnx"):
+        return torch_backend
+    from forcevision.export import OnnxBackend
+
+    wanted = list(cfg.onnx_slots) if cfg.get("onnx_slots") is not None else [*torch_backend.slots, "head"]
+    unknown = sorted(set(wanted) - {*torch_backend.slots, "head"})
+    if unknown:
+        raise ValueError(
+            f"onnx_slots: unknown slot(s) {unknown}; this checkpoint has {sorted(torch_backend.slots)} and head"
+        )
+    mixed = set(wanted) != {*torch_backend.slots, "head"}
+    onnx = OnnxBackend(cfg.onnx, threads=cfg.threads, spinning=not mixed)
+    if not mixed:
+        return onnx
+    encoders = {slot: onnx if slot in wanted else torch_backend for slot in torch_backend.slots}
+    return SlotBackends(encoders, head=onnx if "head" in wanted else torch_backend, default=torch_backend)
+
+
 def _percentile(values: Sequence[float], q: float) -> float:
     return float(np.percentile(np.asarray(values, dtype=np.float64), q)) if values else float("nan")
 
@@ -222,15 +255,13 @@ def run(cfg: DictConfig) -> int:
     from forcevision.data.features import resolve_device, uses_rest_depth
     from forcevision.data.loading import load_recordings
     from forcevision.eval import load_checkpoint
-    from forcevision.inference import TorchBackend
     from forcevision.outputs import atomic_write_text
 
     if cfg.threads is not None:
         torch.set_num_threads(int(cfg.threads))
     discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
     module = load_checkpoint(cfg.ckpt_path).to(resolve_device(str(cfg.device)))
-    precision = cfg.precision or module.provenance["extract_precision"]
-    backend = TorchBackend(module, precision=str(precision), channels_last=bool(cfg.channels_last))
+    backend = stream_backend(module, cfg)
     recording = _pick(load_recordings({"root": str(cfg.source)}), cfg.recording)
     needs_rest = any(uses_rest_depth(key, backend.points) for key in backend.slots.values())
     predictor = StreamingPredictor(

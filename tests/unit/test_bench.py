@@ -14,7 +14,35 @@ RESULT = {
     "sequence_head_max_abs_diff": 2e-8,
     "stream_fps_lite_pointnet_causal": 70.0,
     "stream_fps_rpctcn_vgg16": 16.0,
-    "streams": {"lite_pointnet_causal": {"fps_p99": 50.0}, "rpctcn_vgg16": {"fps_p99": 12.0}},
+    "streams": {
+        "lite_pointnet_causal": {
+            "fps_p99": 50.0,
+            "best": "onnxruntime fp32",
+            "configs": {
+                "torch fp32": {
+                    "fps_p50": 40.0,
+                    "fps_p99": 30.0,
+                    "difference_to_first": {"relative_to_spread": 0.0},
+                },
+                "onnxruntime fp32": {
+                    "fps_p50": 70.0,
+                    "fps_p99": 50.0,
+                    "difference_to_first": {"relative_to_spread": 2e-6},
+                },
+            },
+        },
+        "rpctcn_vgg16": {
+            "fps_p99": 12.0,
+            "best": "torch VGG16 bf16",
+            "configs": {
+                "torch VGG16 bf16": {
+                    "fps_p50": 16.0,
+                    "fps_p99": 12.0,
+                    "difference_to_first": {"relative_to_spread": 0.0},
+                }
+            },
+        },
+    },
     "vgg16_fraction_of_matmul_peak": 0.45,
     "vgg16": {"bf16_gflops": 800.0, "bf16_relative_feature_difference": 0.007},
     "matmul_bf16_gflops": 1780.0,
@@ -31,6 +59,9 @@ def test_tables_go_between_the_markers_and_nothing_else_changes(tmp_path):
     assert text.startswith("# Performance\nbefore\n") and text.endswith("\nafter\n")
     assert "old table" not in text and "| `extract_speedup`" in text and "12.3×" in text
     assert "70.0 / 50.0 fps" in text and "0.45 (800 / 1780 GFLOP/s)" in text
+    assert "(onnxruntime fp32)" in text  # the configuration behind the headline rate is named
+    assert "| lite_pointnet_causal | onnxruntime fp32 | 70.0 | 50.0 | 2.0e-06 |" in text
+    assert "| lite_pointnet_causal | torch fp32 | 40.0 | 30.0 | — |" in text
     fresh = tmp_path / "new.md"
     bench._write_docs(fresh, "| a |")
     assert fresh.read_text() == f"\n\n{bench.START}\n| a |\n{bench.END}\n"
@@ -49,3 +80,10 @@ def test_flop_count_of_a_known_layer():
     )
     flops = bench._flops(conv, torch.zeros(1, 3, 4, 4))
     assert flops == pytest.approx(2 * (8 * 16 * 27) + 2 * 4 * 128)
+
+
+def test_stream_difference_is_relative_to_the_reference_spread():
+    ref = {"forces": [0.0, 2.0, 4.0]}  # std 1.633
+    out = bench.difference_to(ref, {"forces": [0.0, 2.0, 4.1633]})
+    assert out["max_abs_diff"] == pytest.approx(0.1633, abs=1e-9)
+    assert out["relative_to_spread"] == pytest.approx(0.1, rel=1e-3)

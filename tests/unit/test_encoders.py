@@ -127,6 +127,38 @@ def test_pointnet_shape_and_permutation_invariance(transforms: bool) -> None:
     assert (reg > 0) if transforms else (reg == 0)
 
 
+@pytest.mark.parametrize(("transforms", "displacement"), [(True, False), (False, False), (True, True)])
+def test_pointnet_eval_folded_matmuls_equal_conv_and_batchnorm(transforms: bool, displacement: bool) -> None:
+    """Eval mode folds BatchNorm into the 1×1 convs (one matmul per layer): the same function, and the
+    training path (batch statistics) is untouched."""
+    torch.manual_seed(0)
+    enc = build("pointnet", out_dim=32, transforms=transforms, displacement=displacement)
+    for m in enc.modules():
+        if isinstance(m, torch.nn.BatchNorm1d):  # statistics and affine far from the identity
+            m.running_mean.normal_()
+            m.running_var.uniform_(0.3, 3.0)
+            m.weight.data.normal_()
+            m.bias.data.normal_()
+    pts = torch.randn(3, 200, 4 if displacement else 3)
+    enc.eval()
+    assert enc._inference_ready()
+    with torch.no_grad():
+        folded = enc(pts)
+    enc._inference_ready = lambda: False  # the Conv1d + BatchNorm path on the same module
+    with torch.no_grad():
+        conv = enc(pts)
+    del enc._inference_ready
+    torch.testing.assert_close(folded, conv, rtol=1e-5, atol=1e-5)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        low = enc(pts).float()
+    assert float((low - conv).norm() / conv.norm()) < 0.02  # bf16 autocast reaches the matmuls
+    enc.train()
+    assert not enc._inference_ready()  # batch statistics: the conv path
+    grads = enc(pts).sum()
+    grads.backward()
+    assert enc.mlp2[0].weight.grad is not None
+
+
 def test_pointnet_tnets_start_as_identity() -> None:
     enc = build("pointnet", out_dim=64).eval()
     pts = torch.randn(2, 100, 3)

@@ -11,6 +11,7 @@ from pathlib import Path
 import lightning as L
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")
@@ -258,3 +259,35 @@ def test_help_lists_the_export_options(capsys, tmp_path, monkeypatch):
     for option in ("ckpt_path: ???", "format: onnx", "out: ???", "opset:", "check:", "runs:", "shapes:"):
         assert option in text
     assert list(tmp_path.iterdir()) == []
+
+
+def test_slot_backends_mix_onnx_and_torch_and_equal_the_module(points_depth):
+    from forcevision.inference import SlotBackends, TorchBackend
+    from forcevision.stream import stream_backend
+
+    module, _, out = points_depth
+    torch_backend = TorchBackend(module)
+    mixed = SlotBackends({"points": OnnxBackend(out, spinning=False)}, head=torch_backend)
+    assert mixed.slots == torch_backend.slots and (mixed.lookbehind, mixed.lookahead) == (7, 7)
+    batch = windows(torch.Generator().manual_seed(6))
+    b, t = batch["depth"].shape[:2]
+    feats = {
+        slot: mixed.encode(slot, batch[m].reshape(b * t, *batch[m].shape[2:])).reshape(b, t, -1)
+        for slot, m in mixed.slots.items()
+    }
+    with torch.no_grad():
+        expected = module(batch)
+    assert (mixed.head(feats) - expected).abs().max() <= TOL
+    with pytest.raises(ValueError, match=r"unknown encoder slot\(s\) \['rgb'\]"):
+        SlotBackends({"rgb": torch_backend}, head=torch_backend)
+    other = TorchBackend(save_checkpoint(out.parent / "other.ckpt", RGB))
+    with pytest.raises(ValueError, match="disagree on slots or window"):
+        SlotBackends({}, head=torch_backend, default=other)
+    # the stream's choice of backend from its config
+    cfg = OmegaConf.create({"precision": None, "channels_last": False, "threads": 1, "onnx": str(out)})
+    assert isinstance(stream_backend(module, OmegaConf.merge(cfg, {"onnx_slots": None})), OnnxBackend)
+    chosen = stream_backend(module, OmegaConf.merge(cfg, {"onnx_slots": ["points"]}))
+    assert isinstance(chosen, SlotBackends) and isinstance(chosen._encoders["points"], OnnxBackend)
+    assert isinstance(chosen._encoders["depth"], TorchBackend) and isinstance(chosen._head, TorchBackend)
+    with pytest.raises(ValueError, match=r"onnx_slots: unknown slot\(s\) \['rgb'\]"):
+        stream_backend(module, OmegaConf.merge(cfg, {"onnx_slots": ["rgb"]}))
