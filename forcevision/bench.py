@@ -281,6 +281,7 @@ def stream_comparison(
     reference = next(iter(runs.values()))
     for run in runs.values():
         run["difference_to_first"] = difference_to(reference, run)
+    for run in runs.values():
         run.pop("forces")
     best = max(runs, key=lambda k: runs[k]["fps_p50"])
     return {"configs": runs, "best": best, "fps_p50": runs[best]["fps_p50"], "fps_p99": runs[best]["fps_p99"]}

@@ -87,3 +87,19 @@ def test_stream_difference_is_relative_to_the_reference_spread():
     out = bench.difference_to(ref, {"forces": [0.0, 2.0, 4.1633]})
     assert out["max_abs_diff"] == pytest.approx(0.1633, abs=1e-9)
     assert out["relative_to_spread"] == pytest.approx(0.1, rel=1e-3)
+
+
+def test_stream_comparison_compares_every_configuration_with_the_first(monkeypatch):
+    runs = iter([(10.0, [0.0, 1.0, 2.0]), (30.0, [0.0, 1.0, 2.5])])  # (fps, forces) of "a", then "b"
+    monkeypatch.setitem(bench.STREAM_CONFIGS, "toy", [("a", {}, False, ()), ("b", {}, False, ())])
+
+    def fake_rate(*_args, **_kwargs):
+        fps, forces = next(runs)
+        return {"fps_p50": fps, "fps_p99": fps / 2, "forces": forces}
+
+    monkeypatch.setattr(bench, "stream_rate", fake_rate)
+    out = bench.stream_comparison("toy", {}, [], None, 0)
+    assert out["configs"]["a"]["difference_to_first"]["max_abs_diff"] == 0.0
+    assert out["configs"]["b"]["difference_to_first"]["max_abs_diff"] == pytest.approx(0.5)
+    assert "forces" not in out["configs"]["a"] and "forces" not in out["configs"]["b"]
+    assert (out["best"], out["fps_p50"], out["fps_p99"]) == ("b", 30.0, 15.0)
