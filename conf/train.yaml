@@ -28,9 +28,16 @@ loss: mse            # mse | l1 | huber
 loss_weighting: none
 loss_weight_scale: 20.0   # newtons, for loss_weighting=magnitude
 normalise_target: true
+# a NaN or Inf in a frame, target, cached feature or the training loss: stop (an error naming the recording and
+# frame, or the batch and step) | skip (drop the windows that read it, skip the step; counted in metrics.json)
+on_nan: stop
 # what the train function returns to Hydra (a sweeper minimises it): a validation metric, val/<key>;
 # test metrics are refused, so a sweep never selects on the test split
 optimized_metric: val/mae
+# crash safety: every epoch leaves <run dir>/checkpoints/last.ckpt (with the RNG state, so a resumed run ends
+# as an uninterrupted one would). Re-running in the same run dir (hydra.run.dir=<dir>) resumes from it.
+ckpt_path: null      # resume from a checkpoint: a file, or `last` (this run dir's checkpoints/last.ckpt)
+resume: auto         # auto: resume from the run dir's last.ckpt when an interrupted run left one; never: afresh
 
 plugins:
   dirs: []           # extra plugin folders (the cwd's plugins/ and $FORCEVISION_PLUGIN_PATH are always searched)

@@ -57,14 +57,22 @@ def plugin_dirs_from_overrides(overrides: Sequence[str]) -> list[str]:
     return dirs
 
 
-def prepare_composition(overrides: Sequence[str]) -> list[str]:
+def prepare_composition(overrides: Sequence[str], config_name: str | None = None) -> list[str]:
     """Discover components (plugin folders on the command line included) and expose them as config
-    options: what every Hydra entry point runs once, before Hydra composes. Returns the extra folders."""
+    options: what every Hydra entry point runs once, before Hydra composes. Returns the extra folders.
+
+    With ``config_name`` (the entry's primary config) the command line is checked too: a key the composed
+    config lacks raises :class:`forcevision.validation.ConfigKeyError` with its full key and suggestions.
+    """
     from forcevision import discovery
 
     dirs = plugin_dirs_from_overrides(overrides)
     discovery.discover(plugin_dirs=dirs)
     register_component_configs()
+    if config_name is not None:
+        from forcevision.validation import check_overrides
+
+        check_overrides(config_name, overrides)
     return dirs
 
 

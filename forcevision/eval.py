@@ -19,17 +19,28 @@ from forcevision.config import to_container
 from forcevision.data.features import canonical_precision
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
+from forcevision.models.weights import weights_from_checkpoint
 from forcevision.outputs import atomic_write_text, run_output_dir
 from forcevision.pipeline import evaluate, evaluation_trainer, serve_features
 from forcevision.reporting import baselines, write_figures, write_outputs
+from forcevision.safety import safe_load
 
 
 def load_checkpoint(path: str | Path) -> ForceLitModule:
-    """The Lightning module of a checkpoint, on the CPU, in eval mode; a clear error for a bad path."""
+    """The Lightning module of a checkpoint, on the CPU, in eval mode; a clear error for a bad path.
+
+    Read with :func:`forcevision.safety.safe_load` (``weights_only=True`` and an explicit allowlist): a
+    checkpoint holding anything else is refused with :class:`~forcevision.safety.UnsafeCheckpointError`.
+    The model is rebuilt from the hyper-parameters (components by registry name) and the weights.
+    """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"ckpt_path: '{path}' is not a file")
-    return ForceLitModule.load_from_checkpoint(path, map_location="cpu", weights_only=False).eval()
+    checkpoint = safe_load(path, map_location="cpu")
+    if not isinstance(checkpoint, dict) or not isinstance(checkpoint.get("hyper_parameters"), dict):
+        raise ValueError(f"ckpt_path: '{path}' is not a forcevision checkpoint (no hyper_parameters)")
+    with weights_from_checkpoint():  # no pretrained download or weights file: the state dict has them all
+        module = ForceLitModule(**checkpoint["hyper_parameters"])
+    module.load_state_dict(checkpoint["state_dict"])
+    return module.eval()
 
 
 def run(cfg: DictConfig) -> dict[str, Any]:
@@ -69,7 +80,10 @@ def main() -> None:
     from forcevision.config import prepare_composition
     from forcevision.paths import config_dir
 
-    prepare_composition(sys.argv[1:])
+    try:  # a mistyped key fails here (validation.ConfigKeyError), with its full name and suggestions
+        prepare_composition(sys.argv[1:], config_name="eval")
+    except ValueError as exc:
+        raise SystemExit(f"eval failed: {exc}") from None
     hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")(run)()
 
 

@@ -25,6 +25,7 @@ from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Recording
 from forcevision.models.base import Encoder
 from forcevision.models.weights import set_frozen
+from forcevision.safety import safe_load
 
 __all__ = ["FrameRegression", "finetune_encoders", "per_frame_targets"]
 
@@ -150,7 +151,7 @@ def finetune_encoders(
                 val_dataloaders=loader(val_frames, shuffle=False) if has_val else None,
             )
             if has_val and best.best_model_path:
-                state = torch.load(best.best_model_path, map_location="cpu", weights_only=True)["state_dict"]
+                state = safe_load(best.best_model_path, map_location="cpu")["state_dict"]
                 module.load_state_dict(state)
         set_frozen(enc.cpu())
         summary[slot] = {

@@ -222,6 +222,13 @@ def run_app(
             print(f"{name} failed: {exc}", file=sys.stderr)
             outcome["code"] = 1
 
+    from forcevision.validation import ConfigKeyError, check_overrides
+
+    try:  # a mistyped key: its full name and the closest valid ones (Hydra says only "not in struct")
+        check_overrides(name, list(argv) if argv is not None else sys.argv[1:])
+    except ConfigKeyError as exc:
+        print(f"{name} failed: {exc}", file=sys.stderr)
+        return 1
     app = hydra.main(version_base="1.3", config_path=str(config_dir()), config_name=name)(job)
     try:
         with _argv(f"python -m forcevision.{name}", argv), logging_restored():

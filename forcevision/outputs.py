@@ -2,15 +2,44 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
 import io
 import json
 import math
 import os
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
+
+#: errno values of a full disk (or an exhausted quota)
+DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
+
+
+class DiskFullError(OSError):
+    """No space left on the device while writing ``filename``: nothing was replaced (atomic writes leave
+    the previous version as it was) and no partial file is left behind. ``errno`` is ENOSPC (or EDQUOT)."""
+
+
+@contextlib.contextmanager
+def disk_full_names(path: str | os.PathLike[str], what: str = "file") -> Iterator[None]:
+    """Re-raise a full-disk ``OSError`` of the block as :class:`DiskFullError` naming ``path`` and ``what``
+    it is (so the message says which file could not be written, not just "No space left on device")."""
+    try:
+        yield
+    except DiskFullError:
+        raise
+    except OSError as exc:
+        if exc.errno not in DISK_FULL_ERRNOS:
+            raise
+        raise DiskFullError(
+            exc.errno,
+            f"No space left on device writing the {what} (the previous one, if any, is intact and no partial "
+            "file was left; free some space and run again)",
+            str(path),
+        ) from exc
 
 
 def sibling_tempfile(path: str | os.PathLike[str], suffix: str = ".tmp") -> tuple[int, str]:
@@ -28,14 +57,15 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write ``text`` to ``path`` via a temporary file in the same folder and a rename."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = sibling_tempfile(path)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with disk_full_names(path):
+        fd, tmp = sibling_tempfile(path)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
     return path
 
 

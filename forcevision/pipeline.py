@@ -33,16 +33,21 @@ from forcevision.models.weights import set_frozen
 from forcevision.outputs import atomic_write_text, run_output_dir
 from forcevision.reporting import baselines, prediction_rows, write_figures, write_outputs
 from forcevision.runtime import keep_freed_memory
+from forcevision.safety import check_targets, safe_load
 from forcevision.targets import TargetStatistics
+from forcevision.validation import check_composition
 
 __all__ = [
     "END_TO_END_STATISTICS_FRAMES",
     "TRAIN_MODES",
+    "LAST_CHECKPOINT",
+    "RESUME_MODES",
     "RunParts",
     "assemble",
     "evaluate",
     "evaluation_trainer",
     "objective",
+    "resume_checkpoint",
     "run",
     "serve_features",
     "spread_sample",
@@ -97,7 +102,7 @@ def serve_features(
         cache=FeatureCache(cache_dir) if extract.get("cache") and cache_dir else None,
     )
     served = copy.copy(dm)
-    served.use_features(features)
+    served.use_features(features, splits)
     return served, features
 
 
@@ -136,6 +141,7 @@ def assemble(cfg: DictConfig) -> RunParts:
         raise ValueError(f"train_mode: unknown mode '{cfg.train_mode}'; valid: {', '.join(TRAIN_MODES)}")
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)  # same seed → same random init → cache hits
     discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
+    check_composition(cfg)  # unknown keys, impossible compositions: before any data is generated or encoded
     model_cfg = to_container(cfg.model)
     encoder_seed = cfg.get("encoder_seed")
     estimator = ForceEstimator(**model_cfg, seed=int(cfg.seed if encoder_seed is None else encoder_seed))
@@ -147,6 +153,8 @@ def assemble(cfg: DictConfig) -> RunParts:
         estimator.lookahead,
         estimator.input_keys,
         clip_centres=int(cfg.data.clip_centres) if cfg.train_mode == "end_to_end" else None,
+        on_nan=str(cfg.get("on_nan", "stop")),
+        seed=int(cfg.seed),
     )
     dm.setup()
     targets = TargetStatistics.of(
@@ -190,6 +198,7 @@ def assemble(cfg: DictConfig) -> RunParts:
             "extract_precision": canonical_precision(cfg.extract.precision),
         },
         estimator=estimator,
+        on_nan=str(cfg.get("on_nan", "stop")),
     )
     # training randomness (shuffles, dropout) starts from the seed whatever assembly drew: a cold feature
     # cache (extraction DataLoaders draw seeds) and a warm one then train the same model
@@ -258,12 +267,72 @@ def _instantiate_all(node: Any) -> list[Any]:
     return [instantiate(v) for v in node.values() if v and "_target_" in v]
 
 
+RESUME_MODES = ("auto", "never")
+#: the checkpoint a run leaves after every epoch (``callbacks.model_checkpoint.save_last``)
+LAST_CHECKPOINT = Path("checkpoints") / "last.ckpt"
+#: config keys that may differ between an interrupted run and its resumption
+_RESUME_FREE_KEYS = ("ckpt_path", "resume")
+
+
+def _config_lines(text: str) -> dict[str, str]:
+    """Flattened ``key: value`` lines of a resolved config (for naming what changed)."""
+    import yaml
+
+    flat: dict[str, str] = {}
+
+    def walk(node: Any, prefix: str) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, f"{prefix}.{k}" if prefix else str(k))
+        else:
+            flat[prefix] = repr(node)
+
+    walk(yaml.safe_load(text) or {}, "")
+    return {k: v for k, v in flat.items() if k.split(".")[0] not in _RESUME_FREE_KEYS}
+
+
+def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> str | None:
+    """The checkpoint ``fit`` resumes from: ``ckpt_path`` (a file, or ``last`` for this run dir's
+    ``checkpoints/last.ckpt``), else with ``resume=auto`` the run dir's last.ckpt where an interrupted run
+    left one. A run dir resumed automatically must hold the same config as before (its config.yaml),
+    else the error names the keys that differ."""
+    mode = str(cfg.get("resume") or "auto")
+    if mode not in RESUME_MODES:
+        raise ValueError(f"resume: unknown mode '{mode}'; valid: {', '.join(RESUME_MODES)}")
+    asked = cfg.get("ckpt_path")
+    last = out_dir / LAST_CHECKPOINT
+    if asked:
+        path = last if str(asked) == "last" else Path(str(asked)).expanduser()
+        if not path.is_file():
+            raise FileNotFoundError(
+                f"ckpt_path: '{asked}' → {path} is not a file"
+                + (" (no epoch of this run dir finished yet)" if str(asked) == "last" else "")
+            )
+        return str(path)
+    if mode == "never" or not last.is_file():
+        return None
+    previous = out_dir / "config.yaml"
+    if previous.is_file():
+        old, new = _config_lines(previous.read_text()), _config_lines(OmegaConf.to_yaml(cfg, resolve=True))
+        changed = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
+        if changed:
+            raise ValueError(
+                f"resume: {out_dir} holds an interrupted run ({LAST_CHECKPOINT}) of another config; "
+                f"changed: {', '.join(changed[:5])}{' …' if len(changed) > 5 else ''}. Resume it with the "
+                "same config, start afresh with resume=never (its checkpoints are overwritten), or use "
+                "another hydra.run.dir"
+            )
+    return str(last)
+
+
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Train, evaluate val and test with the best checkpoint, write the run outputs; return metrics."""
     started = time.perf_counter()
+    check_targets(cfg)  # every _target_ (trainer, callbacks, loggers) allow-listed before anything runs
     keep_freed_memory()  # no page-fault storm from re-mapped activations (forcevision/runtime.py)
     out_dir = run_output_dir(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
+    resume = resume_checkpoint(cfg, out_dir)
     atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     parts = assemble(cfg)
     module, dm = parts.module, parts.datamodule
@@ -275,12 +344,14 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         callbacks=_instantiate_all(cfg.get("callbacks")),
         logger=_instantiate_all(cfg.get("logger")) or False,
     )
-    trainer.fit(module, datamodule=dm)
+    if resume is not None:
+        print(f"resuming from {resume}")
+    trainer.fit(module, datamodule=dm, ckpt_path=resume, weights_only=True if resume else None)
     if not trainer.is_global_zero:  # multi-process fit: rank 0 alone evaluates and writes the outputs
         return {}
     best = getattr(trainer.checkpoint_callback, "best_model_path", "") if trainer.checkpoint_callback else ""
     if best:
-        state = torch.load(best, map_location=module.device, weights_only=False)["state_dict"]
+        state = safe_load(best, map_location=module.device)["state_dict"]
         module.load_state_dict(state)
     results, rows = evaluate(
         evaluation_trainer(str(cfg.trainer.accelerator)),
@@ -301,6 +372,11 @@ def run(cfg: DictConfig) -> dict[str, Any]:
         **{s: int(sum(len(i) for _, i in dm.splits[s])) for s in ("train", "val", "test")},
     }
     metrics["train_mode"] = str(cfg.train_mode)
+    metrics["numerical_faults"] = {
+        "on_nan": dm.on_nan,
+        **dm.numerical_faults,
+        "skipped_steps": module.skipped_steps,
+    }
     metrics["extract_precision"] = str(module.provenance["extract_precision"])
     if dm.rest_sources:
         metrics["rest_depth"] = dict(dm.rest_sources)

@@ -339,6 +339,7 @@ def predict_frames(
         est.input_keys,
         recordings=[recording],
         max_abs_force=module.targets.max_abs_force,
+        labelled=bool(np.isfinite(recording.target).any()),  # a video without force: NaN targets by design
     )
     dm.setup()
     if not len(dm.splits["all"][0][1]):

@@ -34,7 +34,10 @@ def main() -> None:
     from forcevision.config import prepare_composition
     from forcevision.paths import config_dir
 
-    prepare_composition(sys.argv[1:])
+    try:  # a mistyped key fails here (validation.ConfigKeyError), with its full name and suggestions
+        prepare_composition(sys.argv[1:], config_name="train")
+    except ValueError as exc:
+        raise SystemExit(f"train failed: {exc}") from None
     hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")(train_entry)()
 
 

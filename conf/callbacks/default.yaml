@@ -1,11 +1,11 @@
 model_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: forcevision.lit.checkpointing.AtomicModelCheckpoint   # ModelCheckpoint, files replaced atomically
   dirpath: ${paths.output_dir}/checkpoints
   filename: best
   monitor: val/mae
   mode: min
   save_top_k: 1
-  save_last: false
+  save_last: true   # checkpoints/last.ckpt after every epoch: what a crashed run resumes from
   auto_insert_metric_name: false
 early_stopping:
   _target_: lightning.pytorch.callbacks.EarlyStopping
@@ -17,3 +17,5 @@ learning_curves:
   dirpath: ${paths.output_dir}
   score_splits: []   # extra splits scored every epoch, opt-in (e.g. [test] for the paper's Fig. 5C/D);
                      # train and val MAE are always kept. Model selection uses val only
+random_state:
+  _target_: forcevision.lit.callbacks.RandomState   # RNG state in every checkpoint, restored on resume

@@ -23,7 +23,7 @@ from forcevision.data.deformation import REST_INPUTS, rest_fingerprint
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Recording
 from forcevision.models.estimator import ForceEstimator
-from forcevision.outputs import sibling_tempfile
+from forcevision.outputs import disk_full_names, sibling_tempfile
 
 PRECISIONS = ("32", "bf16")
 
@@ -127,26 +127,32 @@ class FeatureCache:
         return self.root / key / f"{recording_fingerprint(recording)}{'-' + rest if rest else ''}.npy"
 
     def load(self, path: Path, n_frames: int, dim: int) -> np.ndarray | None:
-        """The cached array, or None when absent or of another shape (then it is recomputed)."""
+        """The cached array, or None when absent, unreadable or of another shape (then it is recomputed).
+
+        Only complete entries carry this name: ``save`` writes a dot-named temporary sibling and renames it,
+        so a write cut short (a kill, a full disk) is never read as an entry.
+        """
         if not path.is_file():
             return None
         try:
-            arr = np.load(path)
-        except (OSError, ValueError):
+            arr = np.load(path, allow_pickle=False)
+        except Exception:  # noqa: BLE001 - a damaged file (EOFError, ValueError, SyntaxError…) is a cache miss
             return None
         return arr if arr.shape == (n_frames, dim) and arr.dtype == np.float32 else None
 
     def save(self, path: Path, array: np.ndarray) -> None:
-        """Write atomically (temporary name, then rename)."""
+        """Write atomically (temporary name, then rename); a full disk raises DiskFullError naming ``path``
+        and leaves the previous entry, if any, as it was."""
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = sibling_tempfile(path, suffix=".npy")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.save(fh, array)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with disk_full_names(path, "feature cache entry"):
+            fd, tmp = sibling_tempfile(path, suffix=".npy")
+            try:
+                with os.fdopen(fd, "wb") as fh:
+                    np.save(fh, array)
+                os.replace(tmp, path)
+            except BaseException:
+                Path(tmp).unlink(missing_ok=True)
+                raise
 
 
 @torch.no_grad()

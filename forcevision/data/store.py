@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -12,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from forcevision.data.recording import Intrinsics, Recording
-from forcevision.outputs import json_safe
+from forcevision.outputs import disk_full_names, json_safe
 
 SCHEMA_VERSION = 1
 META_FILE = "meta.json"
@@ -100,30 +101,31 @@ def write_store(recording: Recording, out_dir: str | os.PathLike[str]) -> Path:
     if out.exists() and not _replaceable(out):
         raise StoreError(f"{out} exists and is not a recording store; refusing to replace it")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    try:
-        tmp.chmod(0o755)  # mkdtemp makes 0700; a store is an ordinary data folder
-        for key, (dtype, _) in {**ARRAYS, **OPTIONAL_ARRAYS}.items():
-            arr = getattr(recording, key)
-            if arr is None:
-                continue
-            np.save(tmp / f"{key}.npy", np.ascontiguousarray(np.asarray(arr).astype(dtype, copy=False)))
-        text = json.dumps(_meta_document(recording), indent=2, allow_nan=False) + "\n"
-        (tmp / META_FILE).write_text(text, encoding="utf-8")
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
-            os.rename(out, old / "store")
-            try:
+    with disk_full_names(out, "recording store"):
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+        try:
+            tmp.chmod(0o755)  # mkdtemp makes 0700; a store is an ordinary data folder
+            for key, (dtype, _) in {**ARRAYS, **OPTIONAL_ARRAYS}.items():
+                arr = getattr(recording, key)
+                if arr is None:
+                    continue
+                np.save(tmp / f"{key}.npy", np.ascontiguousarray(np.asarray(arr).astype(dtype, copy=False)))
+            text = json.dumps(_meta_document(recording), indent=2, allow_nan=False) + "\n"
+            (tmp / META_FILE).write_text(text, encoding="utf-8")
+            if out.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+                os.rename(out, old / "store")
+                try:
+                    os.rename(tmp, out)
+                except BaseException:
+                    os.rename(old / "store", out)
+                    raise
+                shutil.rmtree(old, ignore_errors=True)
+            else:
                 os.rename(tmp, out)
-            except BaseException:
-                os.rename(old / "store", out)
-                raise
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.rename(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     return out
 
 
@@ -133,7 +135,8 @@ def _load_array(folder: Path, key: str, dtype: type, ndim: int, mmap: bool) -> n
         raise StoreError(f"store {folder}: missing file {path.name}")
     try:
         arr = np.load(path, mmap_mode="r" if mmap else None, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
+    except Exception as exc:  # noqa: BLE001 - a damaged .npy header surfaces as ValueError, EOFError,
+        # SyntaxError, tokenize.TokenError…; only the load is inside, so each one means a corrupt file
         raise StoreError(f"store {folder}: corrupt file {path.name} ({exc})") from None
     if arr.dtype != np.dtype(dtype) or arr.ndim != ndim:
         raise StoreError(
@@ -168,6 +171,24 @@ def read_meta(folder: str | os.PathLike[str]) -> dict[str, Any]:
     return doc
 
 
+def _check_loaded_shapes(folder: Path, doc: dict[str, Any], arrays: dict[str, np.ndarray | None]) -> None:
+    """Each array has the shape meta.json records for it (a damaged .npy header can describe a smaller
+    array that still loads), and rgb and force end in 3 channels."""
+    recorded = doc.get("arrays") if isinstance(doc.get("arrays"), dict) else {}
+    for key, arr in arrays.items():
+        entry = recorded.get(key)
+        want = entry.get("shape") if isinstance(entry, dict) else None
+        if arr is not None and want is not None and list(arr.shape) != want:
+            raise StoreError(
+                f"store {folder}: {key}.npy has shape {list(arr.shape)}, inconsistent with {META_FILE} ({want})"
+            )
+    for key in ("rgb", "force"):
+        if arrays[key].shape[-1] != 3:
+            raise StoreError(
+                f"store {folder}: {key}.npy must have 3 channels last, got shape {arrays[key].shape}"
+            )
+
+
 def open_store(folder: str | os.PathLike[str], mmap: bool = True) -> Recording:
     """Open a store as a Recording; with ``mmap`` the arrays are read-only memory maps (no copy)."""
     folder = Path(folder)
@@ -176,6 +197,7 @@ def open_store(folder: str | os.PathLike[str], mmap: bool = True) -> Recording:
     state = None
     if (folder / "state.npy").exists():
         state = _load_array(folder, "state", *OPTIONAL_ARRAYS["state"], mmap)
+    _check_loaded_shapes(folder, doc, {**arrays, "state": state})
     try:
         k = doc["intrinsics"]
         intr = Intrinsics(float(k["fx"]), float(k["fy"]), float(k["cx"]), float(k["cy"]))
@@ -190,6 +212,12 @@ def open_store(folder: str | os.PathLike[str], mmap: bool = True) -> Recording:
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise StoreError(f"store {folder}: inconsistent {META_FILE} or arrays ({exc})") from None
+    geometry = (rec.depth_scale, intr.fx, intr.fy, intr.cx, intr.cy)
+    if rec.force_axis not in (0, 1, 2) or rec.depth_scale <= 0 or not all(map(math.isfinite, geometry)):
+        raise StoreError(
+            f"store {folder}: {META_FILE} needs force_axis 0, 1 or 2, depth_scale > 0 and finite intrinsics; "
+            f"got force_axis {rec.force_axis}, depth_scale {rec.depth_scale}, intrinsics {k}"
+        )
     if state is not None and len(state) != len(rec):
         raise StoreError(f"store {folder}: state.npy has {len(state)} frames, force.npy has {len(rec)}")
     return rec

@@ -10,6 +10,11 @@ import numpy as np
 
 METHODS = ("nearest", "linear")
 ON_ERROR = ("raise", "skip")
+#: stamps are nanosecond counts in 0..2**63-1, so int64 stamps and their differences cannot overflow
+#: (readers reject a stamp outside this range with its file and line)
+MAX_STAMP_NS = 2**63 - 1
+#: forces are stored as float32: a larger text value would become inf (readers call it non-finite)
+MAX_FORCE = float(np.finfo(np.float32).max)
 
 
 class SyncError(ValueError):
@@ -161,8 +166,9 @@ def synchronise(
     force = np.asarray(force, dtype=np.float64).reshape(len(force_t), -1)
     if len(force_t) == 0:
         raise SyncError(f"{force_label}: no force samples")
-    if not np.isfinite(force).all():
-        i = int(np.flatnonzero(~np.isfinite(force).all(axis=1))[0])
+    finite = np.isfinite(force) & (np.abs(force) <= MAX_FORCE)  # as float32, the stored type
+    if not finite.all():
+        i = int(np.flatnonzero(~finite.all(axis=1))[0])
         raise SyncError(f"non-finite force value at {_where(i, force_label, force_lines)}")
 
     fidx, fdup, fback = clean_frames(frame_t, on_error, frame_label, frame_lines)
@@ -201,6 +207,7 @@ def synchronise(
     )
     if len(keep) == 0:
         raise SyncError(
+            f"{frame_label} / {force_label}: "
             f"no frame has a force sample within {tolerance_ms} ms ({method}): frame stamps span "
             f"{frame_t.min()}..{frame_t.max()} ns, force stamps span {st[0]}..{st[-1]} ns (clock offset?)"
         )

@@ -1,13 +1,17 @@
-"""Lightning callbacks: per-epoch learning curves (train and val MAE; other splits opt-in) for Fig. 5C/D."""
+"""Lightning callbacks: per-epoch learning curves (train and val MAE; other splits opt-in) for Fig. 5C/D, and
+the random-number state a resumed run needs to continue as an uninterrupted one."""
 
 from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Sequence
+import random
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import lightning as L
+import numpy as np
 import torch
 
 from forcevision.outputs import atomic_write_text
@@ -74,6 +78,13 @@ class LearningCurves(L.Callback):
         row.update({f"{split}_mae": self._score(trainer, module, split) for split in self.score_splits})
         self.rows.append(row)
 
+    def state_dict(self) -> dict[str, Any]:
+        """The rows so far, saved in checkpoints: a resumed run's curves.csv has every epoch."""
+        return {"rows": [dict(r) for r in self.rows]}
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        self.rows = [dict(r) for r in state_dict.get("rows", [])]
+
     def on_fit_end(self, trainer: L.Trainer, module: L.LightningModule) -> None:
         if not self.rows or trainer.fast_dev_run or not trainer.is_global_zero:
             return
@@ -82,3 +93,49 @@ class LearningCurves(L.Callback):
         writer.writeheader()
         writer.writerows(self.rows)
         atomic_write_text(self.path, buf.getvalue())
+
+
+class RandomState(L.Callback):
+    """Saves the torch, numpy and Python RNG states in every checkpoint and restores them on resume.
+
+    With the training order a function of (seed, epoch) (:class:`forcevision.lit.sampling.EpochShuffle`),
+    dropout and any other draw from the global generators are what remains; restoring their state at the
+    checkpoint makes a run resumed from ``last.ckpt`` end with the same weights as one never interrupted.
+    Stored as tensors and plain lists, so checkpoints still load with ``weights_only=True``.
+    """
+
+    def state_dict(self) -> dict[str, Any]:
+        numpy_state = np.random.get_state(legacy=False)
+        version, internal, gauss = random.getstate()
+        state: dict[str, Any] = {
+            "torch": torch.get_rng_state(),
+            "numpy": {
+                "bit_generator": str(numpy_state["bit_generator"]),
+                "key": torch.from_numpy(np.asarray(numpy_state["state"]["key"], dtype=np.int64)),
+                "pos": int(numpy_state["state"]["pos"]),
+                "has_gauss": int(numpy_state["has_gauss"]),
+                "gauss": float(numpy_state["gauss"]),
+            },
+            "python": {"version": int(version), "internal": list(internal), "gauss": gauss},
+        }
+        if torch.cuda.is_available() and torch.cuda.is_initialized():
+            state["cuda"] = torch.cuda.get_rng_state_all()
+        return state
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        if not state_dict:
+            return
+        torch.set_rng_state(state_dict["torch"])
+        n = state_dict["numpy"]
+        np.random.set_state(
+            {
+                "bit_generator": n["bit_generator"],
+                "state": {"key": n["key"].numpy().astype(np.uint32), "pos": int(n["pos"])},
+                "has_gauss": int(n["has_gauss"]),
+                "gauss": float(n["gauss"]),
+            }
+        )
+        p = state_dict["python"]
+        random.setstate((int(p["version"]), tuple(int(v) for v in p["internal"]), p["gauss"]))
+        if "cuda" in state_dict and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(list(state_dict["cuda"]))

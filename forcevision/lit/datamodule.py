@@ -7,6 +7,7 @@ from typing import Any
 
 import lightning as L
 import numpy as np
+import torch
 from torch.utils.data import DataLoader
 
 from forcevision.data.clips import ClipDataset, collate_clips
@@ -18,6 +19,8 @@ from forcevision.data.loading import load_recordings
 from forcevision.data.recording import Recording
 from forcevision.data.splits import split_recordings
 from forcevision.data.windows import WindowSpec
+from forcevision.lit.sampling import EpochShuffle, loader_generator
+from forcevision.numerics import apply_policy, check_on_nan, feature_faults, recording_faults
 
 SPLITS = ("train", "val", "test")
 #: keys of the data.split config node: four common to all methods, then the held-out-recording options
@@ -49,6 +52,10 @@ class ForceDataModule(L.LightningDataModule):
     ``max_abs_force`` (the percent-of-max divisor and per-bin range) is the largest |force| over the
     training split's target frames; without training frames (``data.split=all``, evaluating a
     checkpoint) it must be given: the checkpoint's training value.
+
+    ``on_nan`` (``stop`` | ``skip``, forcevision/numerics.py): what a NaN or Inf in a frame, target or
+    cached feature that a window reads does: raise, naming the recording and frame, or drop those windows
+    (counted in ``numerical_faults``).
     """
 
     def __init__(
@@ -60,9 +67,15 @@ class ForceDataModule(L.LightningDataModule):
         recordings: Sequence[Recording] | None = None,
         clip_centres: int | None = None,
         max_abs_force: float | None = None,
+        on_nan: str = "stop",
+        seed: int | None = None,
+        labelled: bool = True,
     ) -> None:
         super().__init__()
         self.cfg = dict(data)
+        #: the training order and every loader's generator derive from it (None: torch's initial seed, i.e.
+        #: what seed_everything set), so a resumed run sees the same batches as an uninterrupted one
+        self.seed = int(torch.initial_seed() if seed is None else seed) % 2**63
         self.spec = WindowSpec(lookbehind=lookbehind, lookahead=lookahead)
         self.keys = tuple(sorted(keys))
         self.points = PointCloudSpec.from_config(self.cfg.get("points"))
@@ -75,6 +88,11 @@ class ForceDataModule(L.LightningDataModule):
         self.rest_sources: dict[str, str] = {}
         self.clip_centres = clip_centres  # end-to-end: clips with this many centres instead of windows
         self._max_abs_force = None if max_abs_force is None else float(max_abs_force)
+        self.on_nan = check_on_nan(on_nan)
+        #: False for data without force (forcevision.predict on new video): its NaN targets are not faults
+        self.labelled = bool(labelled)
+        #: non-finite frames found and the windows dropped for them (on_nan=skip), for metrics.json
+        self.numerical_faults: dict[str, int] = {"skipped_frames": 0, "skipped_windows": 0}
 
     # -- set-up -------------------------------------------------------------------------------
     @property
@@ -91,6 +109,7 @@ class ForceDataModule(L.LightningDataModule):
         if self.cfg.get("split") == "all":  # evaluation of every window of the given recordings
             every = [(i, self.spec.targets(len(r), self.margin)) for i, r in enumerate(self.recordings)]
             self.splits = {"train": [], "val": [], "test": [], "all": every}
+            self._drop_nonfinite_inputs()
             self._fit_rest_depths()
             return
         split = dict(self.cfg.get("split") or {})
@@ -109,6 +128,7 @@ class ForceDataModule(L.LightningDataModule):
             gap=None if gap is None else int(gap),
             **{k: split.get(k) for k in SPLIT_KEYS[4:]},
         )
+        self._drop_nonfinite_inputs()
         self._fit_rest_depths()
 
     @property
@@ -120,6 +140,33 @@ class ForceDataModule(L.LightningDataModule):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
             raise ValueError(f"data.margin must be an integer >= 0 (frames), got {value!r}")
         return int(value)
+
+    def _drop_nonfinite_inputs(self) -> None:
+        """NaN/Inf in the input frames or targets that the splits' windows read: ``on_nan`` applies."""
+        faults = {}
+        for i, rec in enumerate(self.recordings):
+            bad_input, bad_target, reasons = recording_faults(rec, self.keys, targets=self.labelled)
+            if reasons:
+                faults[i] = (bad_input, bad_target, reasons)
+        if faults:
+            self._apply_policy(faults, "data")
+
+    def _apply_policy(self, faults: dict, what: str) -> None:
+        names = [r.name for r in self.recordings]
+        splits, windows, frames = apply_policy(self.splits, self.spec, faults, names, self.on_nan, what)
+        if not windows:
+            return
+        if self.cfg.get("split") != "all" and not any(len(t) for _, t in splits["train"]):
+            raise ValueError(
+                f"on_nan=skip dropped every training window ({windows} windows read {frames} non-finite "
+                "frame(s)); fix the data"
+            )
+        self.splits = splits  # a new dict: a copy of this module (serve_features) keeps its own
+        done = self.numerical_faults
+        self.numerical_faults = {
+            "skipped_frames": done["skipped_frames"] + frames,
+            "skipped_windows": done["skipped_windows"] + windows,
+        }
 
     def _fit_rest_depths(self) -> None:
         """Inputs read from the rest depth: each recording's, from its training frames (no labels read)."""
@@ -163,9 +210,20 @@ class ForceDataModule(L.LightningDataModule):
         """Frames inside training windows (statistics must come from these only)."""
         return self.frames_needed(("train",))
 
-    def use_features(self, features: list[dict[str, np.ndarray]]) -> None:
-        """Serve cached per-frame features instead of raw frames (staged training)."""
+    def use_features(
+        self, features: list[dict[str, np.ndarray]], splits: Sequence[str] | None = None
+    ) -> None:
+        """Serve cached per-frame features instead of raw frames (staged training); windows of ``splits``
+        (those the features were extracted for; None: all) that read a non-finite feature are handled as
+        ``on_nan`` says. Frames no split asked for are NaN by design and are not looked at."""
         self.features = features
+        faults = {}
+        for rec, frames in self.frames_needed(tuple(splits or self.splits)).items():
+            bad, reasons = feature_faults(features[rec], frames, len(self.recordings[rec]))
+            if reasons:
+                faults[rec] = (bad, None, reasons)
+        if faults:
+            self._apply_policy(faults, "cached features")
 
     # -- loaders ------------------------------------------------------------------------------
     def dataset(self, split: str) -> WindowDataset | ClipDataset:
@@ -190,14 +248,15 @@ class ForceDataModule(L.LightningDataModule):
         )
 
     def loader(self, split: str, shuffle: bool = False) -> DataLoader:
-        """A DataLoader over one split."""
+        """A DataLoader over one split; shuffled in an order that depends on (seed, epoch) only."""
         workers = 0 if self.features is not None else self.num_workers
         dataset = self.dataset(split)
         clips = isinstance(dataset, ClipDataset)
         return DataLoader(
             dataset,
             batch_size=max(1, self.batch_size // (self.clip_centres or 1)) if clips else self.batch_size,
-            shuffle=shuffle,
+            sampler=EpochShuffle(len(dataset), self.seed) if shuffle else None,
+            generator=loader_generator(self.seed),
             num_workers=workers,
             persistent_workers=workers > 0,
             drop_last=False,

@@ -16,6 +16,7 @@ from torch import Tensor, nn
 
 from forcevision.metrics import ForceMetrics, inverse_bin_weights, summarise
 from forcevision.models.estimator import ForceEstimator
+from forcevision.numerics import NumericalFaultError, check_on_nan
 from forcevision.targets import TargetStatistics
 
 __all__ = [
@@ -85,6 +86,10 @@ class ForceLitModule(L.LightningModule):
     (``points``), the plugins loaded, which slots had pretrained weights, and the staged feature
     extraction's precision (``extract_precision``, ``"32"`` or ``"bf16"``) so that evaluation extracts
     features the same way.
+
+    ``on_nan`` (``stop`` | ``skip``; a training policy, not saved in the checkpoint): a training step whose
+    loss is NaN or Inf raises :class:`~forcevision.numerics.NumericalFaultError` naming the batch and the
+    global step, or is skipped (no backward, no optimiser step) and counted in ``skipped_steps``.
     """
 
     def __init__(
@@ -97,6 +102,7 @@ class ForceLitModule(L.LightningModule):
         targets: TargetStatistics | Mapping[str, Any] | None = None,
         provenance: Mapping[str, Any] | None = None,
         estimator: ForceEstimator | None = None,
+        on_nan: str = "stop",
     ) -> None:
         super().__init__()
         stats = targets if isinstance(targets, TargetStatistics) else TargetStatistics.from_mapping(targets)
@@ -143,6 +149,8 @@ class ForceLitModule(L.LightningModule):
         self.sample_loss_fn = LOSSES[loss](reduction="none")
         self.loss_weighting = loss_weighting
         self.loss_weight_scale = scale
+        self.on_nan = check_on_nan(on_nan)
+        self.skipped_steps = 0  # training steps skipped for a non-finite loss (on_nan=skip)
         self.register_buffer(
             "bin_weights", torch.tensor(bin_weights or [], dtype=torch.float32), persistent=False
         )
@@ -211,11 +219,38 @@ class ForceLitModule(L.LightningModule):
         return loss, pred_n * self.target_std + self.target_mean, info
 
     # -- loops --------------------------------------------------------------------------------
-    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor | None:
         loss, pred, info = self._normalised_loss(batch, weighted=True)
+        if not bool(torch.isfinite(loss.detach())):  # one scalar read per step
+            if self.on_nan == "skip":
+                self.skipped_steps += 1
+                return None  # Lightning skips backward and the optimiser step
+            raise NumericalFaultError(self._loss_fault(loss, pred, info, batch_idx))
         self.train_metrics.update(pred.detach(), info["force"].float())
         self.log("train/loss", loss, prog_bar=True, batch_size=len(pred), on_step=False, on_epoch=True)
         return loss
+
+    def _loss_fault(self, loss: Tensor, pred: Tensor, info: Mapping[str, Tensor], batch_idx: int) -> str:
+        """What a non-finite training loss message says: where (batch, step, epoch) and what went first."""
+        kind = "NaN" if bool(torch.isnan(loss)) else "Inf"
+        source = "the predictions" if not bool(torch.isfinite(pred.detach()).all()) else "the loss (overflow)"
+        if not bool(torch.isfinite(info["force"].float()).all()):
+            source = "the reference forces"
+        recs = sorted({int(r) for r in info["recording"].reshape(-1).tolist()}) if "recording" in info else []
+        frames = info["frame"].reshape(-1) if "frame" in info else torch.zeros(0)
+        span = f", frames {int(frames.min())}..{int(frames.max())}" if frames.numel() else ""
+        return (
+            f"training loss is {kind} at batch {batch_idx}, global step {self.global_step} (epoch "
+            f"{self.current_epoch}; recording index(es) {recs}{span}), from {source}. "
+            "Lower the learning rate (optim.lr), check the data, or set on_nan=skip to skip such steps "
+            "(counted in metrics.json)"
+        )
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["numerical_faults"] = {"skipped_steps": int(self.skipped_steps)}  # a resumed run counts on
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        self.skipped_steps = int((checkpoint.get("numerical_faults") or {}).get("skipped_steps", 0))
 
     def on_train_epoch_end(self) -> None:
         self.log("train/mae", self.train_metrics["mae"].compute(), prog_bar=False)

@@ -7,17 +7,21 @@ says exactly where to put the weights. ``pretrained: true`` turns the same situa
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import logging
 import os
 import socket
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Literal
 from urllib.parse import urlparse
 
 import torch
 from torch import Tensor, nn
+
+from forcevision.safety import safe_load
 
 __all__ = [
     "DOWNLOAD_TIMEOUT_ENV",
@@ -30,6 +34,8 @@ __all__ = [
     "PretrainedWeightsUnavailable",
     "set_frozen",
     "hub_checkpoint_path",
+    "rebuilding_from_checkpoint",
+    "weights_from_checkpoint",
     "load_pretrained",
     "load_state_dict_file",
     "parse_pretrained",
@@ -46,6 +52,27 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 Pretrained = bool | Literal["auto"]
 
 _warned: set[str] = set()  # encoder names that already warned about missing weights
+#: set while a checkpoint's model is rebuilt: its state dict brings every weight, so none is fetched
+_FROM_CHECKPOINT: contextvars.ContextVar[bool] = contextvars.ContextVar(
+    "forcevision_from_checkpoint", default=False
+)
+
+
+@contextlib.contextmanager
+def weights_from_checkpoint() -> Iterator[None]:
+    """Build encoders without loading pretrained weights or ``weights_path`` files: what rebuilding a
+    checkpoint's model needs (its state dict follows). Nothing is downloaded, and a weights file of the
+    training machine need not exist here."""
+    token = _FROM_CHECKPOINT.set(True)
+    try:
+        yield
+    finally:
+        _FROM_CHECKPOINT.reset(token)
+
+
+def rebuilding_from_checkpoint() -> bool:
+    """True inside :func:`weights_from_checkpoint` (encoders must not load weights of their own)."""
+    return _FROM_CHECKPOINT.get()
 
 
 class PretrainedWeightsUnavailable(RuntimeError):
@@ -92,7 +119,7 @@ def load_state_dict_file(path: str | os.PathLike[str], *, encoder: str = "encode
     file = Path(path).expanduser()
     if not file.is_file():
         raise FileNotFoundError(f"{encoder}: weights_path {str(file)!r} does not exist (or is not a file)")
-    obj = torch.load(file, map_location="cpu", weights_only=True)
+    obj = safe_load(file, map_location="cpu", key=f"{encoder}: weights_path")  # weights_only, allowlist
     if isinstance(obj, Mapping) and isinstance(obj.get("state_dict"), Mapping):
         obj = obj["state_dict"]
     if not isinstance(obj, Mapping):
@@ -139,11 +166,11 @@ def _fetch_torchvision(weights_enum: Any) -> dict[str, Tensor]:
         timeout = float(os.environ.get(DOWNLOAD_TIMEOUT_ENV, "20"))
         previous = socket.getdefaulttimeout()
         socket.setdefaulttimeout(timeout)  # an unreachable network fails fast instead of hanging
-        try:
-            return weights_enum.DEFAULT.get_state_dict(progress=False)
+        try:  # torch.hub would unpickle the download with weights_only=False unless told
+            return weights_enum.DEFAULT.get_state_dict(progress=False, weights_only=True)
         finally:
             socket.setdefaulttimeout(previous)
-    return weights_enum.DEFAULT.get_state_dict(progress=False)
+    return safe_load(cached, map_location="cpu", key="pretrained")  # a file placed there is untrusted too
 
 
 def load_pretrained(
@@ -165,6 +192,8 @@ def load_pretrained(
     :class:`PretrainedWeightsUnavailable`. ``adapt`` may rewrite the state dict before loading.
     """
     mode = parse_pretrained(pretrained, encoder=encoder)
+    if rebuilding_from_checkpoint():
+        return False
     if weights_path is not None:
         state = load_state_dict_file(weights_path, encoder=encoder)
         if adapt is not None:

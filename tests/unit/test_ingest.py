@@ -213,7 +213,7 @@ def test_cli_bad_arguments_name_the_key(tmp_path: Path, capsys: pytest.CaptureFi
     err = capsys.readouterr().err
     assert "missing out" in err and "usage: python -m forcevision.ingest" in err
     assert main(["format=folder", f"source={src}", f"out={tmp_path / 's'}", "tolerance=3", run]) == 1
-    assert "Could not override 'tolerance'" in capsys.readouterr().err
+    assert "tolerance: unknown key; did you mean sync.tolerance_ms?" in capsys.readouterr().err
     assert main(["format=bag", f"source={src}", f"out={tmp_path / 's'}", run]) == 1
     assert "format: unknown ingest format 'bag'" in capsys.readouterr().err
     assert main(["format=folder", f"source={tmp_path / 'nowhere'}", f"out={tmp_path / 's'}", run]) == 1

@@ -88,7 +88,7 @@ def test_cli_and_loader(tmp_path: Path, capsys) -> None:
 def test_cli_bad_arguments_name_the_key(tmp_path: Path, capsys) -> None:
     run = f"hydra.run.dir={tmp_path / 'run'}"
     assert main([f"out={tmp_path / 'out'}", "frame=3", run]) == 1
-    assert "Could not override 'frame'" in capsys.readouterr().err
+    assert "frame: unknown key; did you mean frames?" in capsys.readouterr().err
     assert main(["preset=liver", run]) == 1
     err = capsys.readouterr().err
     assert "missing out" in err and "usage: python -m forcevision.synth" in err

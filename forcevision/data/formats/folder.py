@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from collections.abc import Callable, Mapping
@@ -13,7 +14,7 @@ import cv2
 import numpy as np
 
 from forcevision.data.recording import Intrinsics, Recording
-from forcevision.data.sync import SyncError, SyncResult, synchronise
+from forcevision.data.sync import MAX_FORCE, MAX_STAMP_NS, SyncError, SyncResult, synchronise
 
 IMAGE_SUFFIXES = (".png",)
 STAMP_COLUMNS = ("t_ns", "stamp")
@@ -64,11 +65,26 @@ def _is_blank(row: list[str]) -> bool:
     return not row or all(not c.strip() for c in row)
 
 
+def _csv_text(path: Path) -> io.StringIO:
+    """A CSV file's text for ``csv.reader`` (UTF-8; a spreadsheet's BOM is dropped); other bytes name the file."""
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            return io.StringIO(fh.read(), newline="")
+    except UnicodeDecodeError as exc:
+        raise FolderFormatError(f"{path} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
+
+def _stamp_problem(stamp: int) -> str | None:
+    if 0 <= stamp <= MAX_STAMP_NS:
+        return None
+    return f"stamp {stamp} is out of range (nanoseconds, 0..2**63-1)"
+
+
 def _csv_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
     """Header and (line, row) pairs; blank rows inside the data are kept (callers report them)."""
     if not path.is_file():
         raise FolderFormatError(f"missing file {path}")
-    with open(path, newline="", encoding="utf-8") as fh:
+    with _csv_text(path) as fh:
         reader = csv.reader(fh)
         try:
             header = [c.strip() for c in next(reader)]
@@ -104,6 +120,8 @@ def read_frame_stamps(path: Path, n_frames: int) -> tuple[np.ndarray, list[int]]
             frame, stamp = int(row[fcol]), int(row[scol])
         except (IndexError, ValueError):
             raise FolderFormatError(f"{path}, line {line}: missing or unparsable value in {row!r}") from None
+        if _stamp_problem(stamp):
+            raise FolderFormatError(f"{path}, line {line}: {_stamp_problem(stamp)}")
         if not 0 <= frame < n_frames:
             raise FolderFormatError(f"{path}, line {line}: frame {frame} out of range 0..{n_frames - 1}")
         if lines[frame]:
@@ -144,8 +162,10 @@ def read_force_csv(
             except (IndexError, ValueError):
                 problem = f"{path}, line {line}: missing or unparsable value in {row!r}"
             else:
-                if not all(math.isfinite(v) for v in vals):
-                    problem = f"{path}, line {line}: non-finite force {vals}"
+                if _stamp_problem(stamp):
+                    problem = f"{path}, line {line}: {_stamp_problem(stamp)}"
+                elif not all(math.isfinite(v) and abs(v) <= MAX_FORCE for v in vals):
+                    problem = f"{path}, line {line}: non-finite force {vals} (as float32)"
         if problem is not None:
             if on_error != "skip":
                 raise FolderFormatError(problem + " (on_error=skip drops such rows)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 import re
 from pathlib import Path
@@ -11,7 +12,7 @@ import cv2
 import numpy as np
 
 from forcevision.data.recording import GAO2018_INTRINSICS, Intrinsics, Recording
-from forcevision.data.sync import SyncError, clean_frames
+from forcevision.data.sync import MAX_FORCE, MAX_STAMP_NS, SyncError, clean_frames
 
 FORCE_COLUMNS = ("field.wrench.force.x", "field.wrench.force.y", "field.wrench.force.z")
 STAMP_COLUMN = "field.header.stamp"
@@ -96,12 +97,23 @@ def _read_frames(files: list[Path], depth: bool, on_error: str, unreadable: dict
     return out
 
 
+def _csv_text(path: Path) -> io.StringIO:
+    """The force file's text for ``csv.reader`` (UTF-8, a BOM dropped); other bytes name the file."""
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            return io.StringIO(fh.read(), newline="")
+    except UnicodeDecodeError as exc:
+        raise Gao2018FormatError(
+            f"force file {path} is not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from None
+
+
 def _read_force_csv(
     path: Path, on_error: str = "raise", bad: dict[int, str] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Forces float32 [N,3] and stamps int64 [N], one per data row; with ``on_error="skip"`` an unusable
     row keeps its place (NaN force, stamp -1: frame i pairs with row i) and is described in ``bad``."""
-    with open(path, newline="") as fh:
+    with _csv_text(path) as fh:
         reader = csv.reader(fh)
         try:
             header = next(reader)
@@ -127,8 +139,12 @@ def _read_force_csv(
                 except (IndexError, ValueError):
                     problem = f"force file {path}, line {line}: missing or unparsable value in {row!r}"
                 else:
-                    if not all(math.isfinite(v) for v in values):
-                        problem = f"force file {path}, line {line}: non-finite force {values}"
+                    if not 0 <= stamp <= MAX_STAMP_NS:
+                        problem = (
+                            f"force file {path}, line {line}: stamp {stamp} is out of range (ns, 0..2**63-1)"
+                        )
+                    elif not all(math.isfinite(v) and abs(v) <= MAX_FORCE for v in values):
+                        problem = f"force file {path}, line {line}: non-finite force {values} (as float32)"
             if problem is not None:
                 if on_error != "skip":
                     raise Gao2018FormatError(problem + " (on_error=skip drops its frame)")

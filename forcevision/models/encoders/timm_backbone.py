@@ -259,6 +259,8 @@ def create_backbone(arch: str, pretrained: bool | str = "auto") -> tuple[nn.Modu
     encoder = _label(arch)
     mode, path = _parse(pretrained, encoder)
     model = timm.create_model(arch, pretrained=False)
+    if _weights.rebuilding_from_checkpoint():  # a checkpoint's state dict brings the weights
+        return model, None
     if path is not None:
         _load_file(model, path, encoder=encoder)
         log.info("%s: loaded weights from %s", encoder, path)
