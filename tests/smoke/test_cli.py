@@ -7,9 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow  # ~50 s; the ablation multirun below keeps a Hydra multirun in the default suite
 def test_multirun_over_temporal_heads_runs_three_jobs(tmp_path):
     sweep = tmp_path / "sweep"
     cmd = [
