@@ -209,8 +209,7 @@ def stream_rate(
         if onnx_slots:
             from forcevision.export import OnnxBackend
 
-            mixed = set(onnx_slots) != {*backend.slots, "head"}
-            onnx = OnnxBackend(_onnx_export(_module(model), Path(tmp)), spinning=not mixed)
+            onnx = OnnxBackend(_onnx_export(_module(model), Path(tmp)))
             encoders = {slot: onnx for slot in backend.slots if slot in onnx_slots}
             backend = SlotBackends(encoders, head=onnx if "head" in onnx_slots else backend, default=backend)
         predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics)

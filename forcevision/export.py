@@ -408,8 +408,8 @@ def ort_session(
 ) -> Any:
     """An onnxruntime session on ``path`` with ``threads`` intra-op threads (default: torch's count).
 
-    ``spinning=False`` stops its threads busy-waiting between runs: needed where torch runs other work on
-    the same cores (a mixed backend), whose threads the spinning would otherwise starve.
+    ``spinning=False`` stops its threads busy-waiting between runs: needed where other sessions or torch
+    run work on the same cores right after, whose threads the spinning would otherwise starve.
     """
     ort = _onnxruntime()
     options = ort.SessionOptions()
@@ -748,8 +748,10 @@ class OnnxBackend:
 
     The same methods as the streaming predictor's torch backend: ``slots`` (slot → modality),
     ``lookbehind``, ``lookahead``. ``threads``: intra-op threads per session (default torch's count);
-    ``providers``: onnxruntime execution providers (default CPU); ``spinning``: as :func:`ort_session`
-    (False when torch shares the cores, as in :class:`~forcevision.inference.SlotBackends`).
+    ``providers``: onnxruntime execution providers (default CPU); ``spinning``: as :func:`ort_session`,
+    off by default: the encoder and head sessions run one after another, each with its own thread pool,
+    and a pool that spins after its run starves the next session (and torch, in a
+    :class:`~forcevision.inference.SlotBackends`).
     """
 
     def __init__(
@@ -757,7 +759,7 @@ class OnnxBackend:
         export_dir: str | os.PathLike[str],
         threads: int | None = None,
         providers: Sequence[str] | None = None,
-        spinning: bool = True,
+        spinning: bool = False,
     ) -> None:
         self.export_dir = Path(export_dir)
         self.manifest = read_manifest(self.export_dir)

@@ -233,7 +233,7 @@ def stream_backend(module: Any, cfg: DictConfig) -> InferenceBackend:
             f"onnx_slots: unknown slot(s) {unknown}; this checkpoint has {sorted(torch_backend.slots)} and head"
         )
     mixed = set(wanted) != {*torch_backend.slots, "head"}
-    onnx = OnnxBackend(cfg.onnx, threads=cfg.threads, spinning=not mixed)
+    onnx = OnnxBackend(cfg.onnx, threads=cfg.threads)
     if not mixed:
         return onnx
     encoders = {slot: onnx if slot in wanted else torch_backend for slot in torch_backend.slots}

@@ -133,7 +133,7 @@ class PointNetEncoder(FreezableMixin, Encoder):
                 f"pointnet: expected points [N, P, {self.in_channels}]"
                 f"{' (x, y, z, displacement)' if self.displacement else ''}, got shape {tuple(x.shape)}"
             )
-        if self._inference_ready():
+        if self._inference_ready() and not torch.onnx.is_in_onnx_export():  # ORT fuses Conv+BN itself
             return self._forward_folded(x.float())
         x = x.float().transpose(1, 2)  # [N, C, P]
         if self.input_tnet is not None:  # the spatial transform acts on x, y, z only
