@@ -12,7 +12,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.slow  # ~50 s; the ablation multirun below keeps a Hydra multirun in the default suite
+@pytest.mark.slow  # ~50 s; tests/smoke/test_entry_points.py keeps a Hydra multirun in the default suite
 def test_multirun_over_temporal_heads_runs_three_jobs(tmp_path):
     sweep = tmp_path / "sweep"
     cmd = [
@@ -46,6 +46,7 @@ def test_multirun_over_temporal_heads_runs_three_jobs(tmp_path):
     assert "metrics: " in proc.stdout  # each job ends by saying where its outputs are
 
 
+@pytest.mark.slow  # ~60 s; tests/smoke/test_entry_points.py keeps a Hydra multirun of the entry point in the default suite
 def test_ablation_multirun_ends_with_a_results_table(tmp_path):
     sweep = tmp_path / "ablation"
     cmd = [
