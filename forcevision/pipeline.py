@@ -33,11 +33,12 @@ from forcevision.models.weights import set_frozen
 from forcevision.outputs import atomic_write_text, run_output_dir
 from forcevision.reporting import baselines, prediction_rows, write_figures, write_outputs
 from forcevision.runtime import keep_freed_memory
-from forcevision.safety import check_targets, safe_load
+from forcevision.safety import UnsafeConfigError, check_targets, safe_load
 from forcevision.targets import TargetStatistics
-from forcevision.validation import check_composition
+from forcevision.validation import CompositionError, ConfigKeyError, check_composition
 
 __all__ = [
+    "CONFIG_ERRORS",
     "END_TO_END_STATISTICS_FRAMES",
     "TRAIN_MODES",
     "LAST_CHECKPOINT",
@@ -54,6 +55,9 @@ __all__ = [
 ]
 
 TRAIN_MODES = ("staged", "end_to_end")
+#: a config that cannot run (unknown key, impossible composition, disallowed _target_): the entry points
+#: print these as one line, since the message says what to change (no traceback)
+CONFIG_ERRORS: tuple[type[Exception], ...] = (ConfigKeyError, CompositionError, UnsafeConfigError)
 #: end_to_end: training frames encoded once (evenly spread) for the standardisers' initial statistics
 END_TO_END_STATISTICS_FRAMES = 512
 

@@ -23,7 +23,11 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 
 def train_entry(cfg: DictConfig) -> float | None:
     """Hydra task: run, then return the configured validation metric (never a test metric)."""
-    metrics = run(cfg)
+    try:
+        metrics = run(cfg)
+    except pipeline.CONFIG_ERRORS as exc:  # the message names the key and the fix
+        print(f"train failed: {exc}", file=sys.stderr)
+        raise SystemExit(1) from None
     return (metrics.get("optimized_metric") or {}).get("value")
 
 

@@ -213,6 +213,11 @@ def _check_node(path: str, node: Mapping[str, Any], schema: Any, groups: Sequenc
     injected = allowed.registry.injected if allowed.registry is not None else frozenset()
     for key in node:
         if str(key) not in allowed.keys and str(key) not in injected:
+            if not path and str(key) in groups:  # a group's options landed under its name
+                raise ConfigKeyError(
+                    f"{key}: the {key} file's keys sit under a '{key}:' node; an {key} file that sets keys "
+                    f"across the config needs '# @package _global_' as its first line (see conf/{key}/)"
+                )
             valid = [*allowed.keys, *groups] if not path else allowed.keys
             listed = allowed.listed
             if listed is None and not path:

@@ -250,3 +250,15 @@ def test_unknown_component_name_is_a_config_key_error(compose, no_data):
         assemble(compose(["experiment=rpctcn_liver", "model.temporal.name=tcnn"]))
     assert isinstance(err.value, ConfigKeyError) and isinstance(err.value, UnknownComponentError)
     assert "model.temporal.name: unknown temporal head 'tcnn'. Did you mean 'tcn'?" in str(err.value)
+
+
+def test_a_group_file_without_its_package_header_is_named():
+    """An experiment YAML missing '# @package _global_' puts its keys under 'experiment:'; the error says so
+    (not the circular 'did you mean experiment?')."""
+    from forcevision.validation import ConfigKeyError, _check_node
+
+    schema = {"seed": 0, "trainer": {"max_epochs": 1}}
+    with pytest.raises(ConfigKeyError, match="needs '# @package _global_' as its first line"):
+        _check_node(
+            "", {"seed": 0, "experiment": {"trainer": {"max_epochs": 2}}}, schema, groups=["experiment"]
+        )
