@@ -200,7 +200,7 @@ def stream_rate(
     ms, the wait (lookahead frames) and the forces (to compare configurations). On a GPU each push ends
     in a host copy of the force, so the time includes the synchronisation.
     """
-    from forcevision.inference import SlotBackends, TorchBackend
+    from forcevision.inference import TorchBackend, onnx_where_asked
     from forcevision.stream import StreamingPredictor
 
     module = _module(model).to(device)
@@ -209,9 +209,9 @@ def stream_rate(
         if onnx_slots:
             from forcevision.export import OnnxBackend
 
-            onnx = OnnxBackend(_onnx_export(_module(model), Path(tmp)))
-            encoders = {slot: onnx for slot in backend.slots if slot in onnx_slots}
-            backend = SlotBackends(encoders, head=onnx if "head" in onnx_slots else backend, default=backend)
+            backend = onnx_where_asked(
+                backend, OnnxBackend(_onnx_export(_module(model), Path(tmp))), onnx_slots
+            )
         predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics)
         times, forces = [], []
         for i, frame in enumerate(frames):

@@ -29,6 +29,7 @@ __all__ = [
     "InferenceBackend",
     "SlotBackends",
     "TorchBackend",
+    "onnx_where_asked",
     "checkpoint_points",
     "frame_to_inputs",
     "recording_features",
@@ -218,6 +219,24 @@ class SlotBackends:
     def head(self, features: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """``{slot: [B, W, D]}`` raw features → ``[B]`` newtons, by the head's backend."""
         return self._head.head(features)
+
+
+def onnx_where_asked(
+    torch_backend: TorchBackend, onnx: InferenceBackend, onnx_slots: Iterable[str] | None = None
+) -> InferenceBackend:
+    """The onnx backend for ``onnx_slots`` (encoder slots and/or ``head``; None: all of them), the torch
+    one for the rest: ``onnx`` itself when it runs everything, else a :class:`SlotBackends`."""
+    every = {*torch_backend.slots, "head"}
+    wanted = every if onnx_slots is None else set(onnx_slots)
+    unknown = sorted(wanted - every)
+    if unknown:
+        raise ValueError(
+            f"onnx_slots: unknown slot(s) {unknown}; this checkpoint has {sorted(torch_backend.slots)} and head"
+        )
+    if wanted == every:
+        return onnx
+    encoders = {slot: onnx for slot in torch_backend.slots if slot in wanted}
+    return SlotBackends(encoders, head=onnx if "head" in wanted else torch_backend, default=torch_backend)
 
 
 def _intrinsics(value: Intrinsics | Mapping[str, float] | None) -> Intrinsics | None:

@@ -212,7 +212,7 @@ def stream_backend(module: Any, cfg: DictConfig) -> InferenceBackend:
     graphs for ``onnx_slots`` (default all, and the head) with torch for the rest."""
     from omegaconf import OmegaConf
 
-    from forcevision.inference import SlotBackends, TorchBackend
+    from forcevision.inference import TorchBackend, onnx_where_asked
 
     precision = cfg.precision or module.provenance["extract_precision"]
     if OmegaConf.is_config(precision):
@@ -226,18 +226,8 @@ def stream_backend(module: Any, cfg: DictConfig) -> InferenceBackend:
         return torch_backend
     from forcevision.export import OnnxBackend
 
-    wanted = list(cfg.onnx_slots) if cfg.get("onnx_slots") is not None else [*torch_backend.slots, "head"]
-    unknown = sorted(set(wanted) - {*torch_backend.slots, "head"})
-    if unknown:
-        raise ValueError(
-            f"onnx_slots: unknown slot(s) {unknown}; this checkpoint has {sorted(torch_backend.slots)} and head"
-        )
-    mixed = set(wanted) != {*torch_backend.slots, "head"}
-    onnx = OnnxBackend(cfg.onnx, threads=cfg.threads)
-    if not mixed:
-        return onnx
-    encoders = {slot: onnx if slot in wanted else torch_backend for slot in torch_backend.slots}
-    return SlotBackends(encoders, head=onnx if "head" in wanted else torch_backend, default=torch_backend)
+    slots = list(cfg.onnx_slots) if cfg.get("onnx_slots") is not None else None
+    return onnx_where_asked(torch_backend, OnnxBackend(cfg.onnx, threads=cfg.threads), slots)
 
 
 def _percentile(values: Sequence[float], q: float) -> float:

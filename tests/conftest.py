@@ -75,3 +75,17 @@ def tiny_recording(n: int, name: str = "r", **meta: object):
         intrinsics=Intrinsics(1.0, 1.0, 0.0, 0.0),
         meta=dict(meta),
     )
+
+
+def fuzz(n: int):
+    """Reproducible, bounded hypothesis settings (no example database, same inputs on every run);
+    ``FORCEVISION_FUZZ_SCALE=10`` runs ten times the examples, for a deeper search by hand."""
+    from hypothesis import HealthCheck, settings
+
+    return settings(
+        max_examples=n * int(os.environ.get("FORCEVISION_FUZZ_SCALE", "1")),
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+    )

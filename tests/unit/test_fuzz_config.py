@@ -10,7 +10,6 @@ derandomized and bounded (the first composition imports and discovers everything
 
 from __future__ import annotations
 
-import os
 import string
 import tempfile
 from pathlib import Path
@@ -18,24 +17,12 @@ from pathlib import Path
 import pytest
 import yaml
 from hydra.errors import HydraException, OverrideParseException
-from hypothesis import HealthCheck, assume, event, given, settings
+from hypothesis import assume, event, given
 from hypothesis import strategies as st
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from tests.conftest import compose_train
-
-
-def fuzz(n: int):
-    """Reproducible, bounded hypothesis settings (no example database, same inputs on every run);
-    ``FORCEVISION_FUZZ_SCALE=10`` runs ten times the examples, for a deeper search by hand."""
-    return settings(
-        max_examples=n * int(os.environ.get("FORCEVISION_FUZZ_SCALE", "1")),
-        deadline=None,
-        derandomize=True,
-        database=None,
-        suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
-    )
+from tests.conftest import compose_train, fuzz
 
 
 def documented() -> tuple[type[BaseException], ...]:

@@ -14,7 +14,6 @@ same inputs every run and the file runs in well under a minute.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import tempfile
@@ -23,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import event, given
 from hypothesis import strategies as st
 
 from forcevision.data.formats.folder import (
@@ -35,19 +34,7 @@ from forcevision.data.formats.folder import (
 from forcevision.data.formats.gao2018 import Gao2018FormatError, read_gao2018
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.store import StoreError, open_store, write_store
-
-
-def fuzz(n: int):
-    """Reproducible, bounded hypothesis settings (no example database, same inputs on every run);
-    ``FORCEVISION_FUZZ_SCALE=10`` runs ten times the examples, for a deeper search by hand."""
-    return settings(
-        max_examples=n * int(os.environ.get("FORCEVISION_FUZZ_SCALE", "1")),
-        deadline=None,
-        derandomize=True,
-        database=None,
-        suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
-    )
-
+from tests.conftest import fuzz
 
 T0 = 1_000_000_000
 FRAME_NS = 33_333_333
