@@ -17,3 +17,5 @@ extract:
   cache: false
 metrics:
   bin_width: null    # null → the checkpoint's
+# progress bars are drawn on a terminal only; quiet: true (or FORCEVISION_QUIET=1) turns them off, the summary stays
+quiet: false

@@ -1,10 +1,10 @@
-# usage: python -m forcevision.ingest format=gao2018|folder|video|rosbag source=PATH out=PATH [key=value …]
+# usage: python -m forcevision.ingest format=gao2018|folder|video|video_csv|rosbag source=PATH out=PATH [key=value …]
 # Ingest a raw recording into the store (see docs/data-format.md): read SOURCE in FORMAT, synchronise the
 # force with the frames, write the store at OUT. The source is never modified.
-format: ???          # gao2018 | folder | video | rosbag
-source: ???          # the raw recording (folder, bag file or ROS 2 bag folder); it is only read
+format: ???          # gao2018 | folder | video | video_csv (a video + force CSV pair, no depth) | rosbag
+source: ???          # the raw recording (folder, bag file, ROS 2 bag folder, video_csv: the video or its folder); only read
 out: ???             # the store folder to write; may not lie inside source or contain it
-sync:                # folder / video / rosbag: pairing frames with force samples (gao2018 pairs by index)
+sync:                # folder / video / video_csv / rosbag: pairing frames with force samples (gao2018 pairs by index)
   method: nearest    # nearest (closest sample) | linear (interpolated between the two bracketing samples)
   tolerance_ms: 10   # a frame without a force sample this close (2× for linear) is dropped
 on_error: raise      # raise (stop at the first bad frame or row, naming it) | skip (drop it, count it)
@@ -15,7 +15,8 @@ name: null           # the recording's name; null → the source folder's (gao20
 view: null           # stored in the recording's meta (e.g. top, 2); used by data.split.method=by_meta
 specimen: null       # stored in the recording's meta (e.g. liver, phantom)
 video: null          # video: the video file in SOURCE when it holds several
-show: true           # progress bar and summary table on stdout
+show: true           # progress bar (drawn on a terminal only) and summary table on stdout; false: neither
+quiet: false         # true (or FORCEVISION_QUIET=1): no progress bar, the summary table still printed
 topics:              # rosbag: topic names
   rgb: null          # sensor_msgs/Image or CompressedImage (required for rosbag)
   depth: null        # sensor_msgs/Image 16UC1, mono16 or 32FC1 (required for rosbag)
@@ -27,6 +28,15 @@ intrinsics:          # rosbag without a camera_info topic: the depth camera's pi
   fy: null
   cx: null
   cy: null
+force_csv: null      # video_csv: the force CSV; null → <video stem>.csv beside the video, else the one .csv in SOURCE
+time_column: null    # video_csv: the CSV's time column; null → the first of t_ns, stamp, field.header.stamp, %time,
+                     #   time, timestamp, t, time_s, t_s, time_ms, … (case-insensitive)
+time_unit: auto      # video_csv: ns | us | ms | s | auto (a _ns/_us/_ms/_s name suffix, else Unix-time magnitude,
+                     #   else the median row interval read as 0.1..100 ms; see docs/data-format.md)
+force_columns: null  # video_csv: [x, y, z] columns or one column (stored as z); null → fx/fy/fz, force_x/…,
+                     #   field.wrench.force.x/… (ROS), or one of fz, force_z, force, f
+video_start: null    # video_csv: the CSV-clock time of the first frame (CSV units) | csv_start (null: the same)
+fps: null            # video_csv: frame times = index / fps instead of the container's presentation times
 
 hydra:
   run:               # the store goes to out; this folder only holds the ingest.log of the run

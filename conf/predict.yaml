@@ -38,3 +38,5 @@ hydra:
     name: predict
   help:
     template: ${forcevision.help:predict}
+# progress bars are drawn on a terminal only; quiet: true (or FORCEVISION_QUIET=1) turns them off, the summary stays
+quiet: false

@@ -6,6 +6,7 @@ defaults:
   - _self_
 
 out: ???             # folder to write the stores into (one sub-folder per recording)
+quiet: false         # true (or FORCEVISION_QUIET=1): no progress bar; the stores and the rate still printed
 
 hydra:
   run:               # the stores go to out; this folder only holds the synth.log of the run

@@ -12,9 +12,13 @@ defaults:
   - hydra: default
   - protocol: default   # protocol=paper reproduces the reference training and split
   - experiment: null
+  - hparams_search: null   # hparams_search=optuna: a search over head and optimiser settings (docs/sweeps.md)
   - debug: null
 
 task_name: train
+# progress bars (training, synthesis, feature caching, fine-tuning) are drawn on a terminal only;
+# quiet: true (or FORCEVISION_QUIET=1) turns them off for CI logs; the final summary is still printed
+quiet: false
 seed: 0
 # initialises randomly initialised (non-pretrained) encoders; null → seed. A fixed value keeps one backbone
 # across a seed sweep (as pretrained weights would): seeds then vary the head, and the feature cache is shared
@@ -62,3 +66,24 @@ extract:             # staged feature extraction
 
 metrics:
   bin_width: 20.0    # newtons, per-bin error over |force| as the paper's Fig. 6
+
+model:               # (the model group fills encoders, fusion, temporal)
+  # what the head gives besides the force: none | gaussian (a second head of the same kind gives σ, Gaussian
+  # NLL) | quantile (two more heads give the quantiles' levels, pinball loss). Any head, plugins' too.
+  uncertainty: none
+  quantiles: [0.05, 0.95]
+
+intervals:           # split-conformal prediction intervals, calibrated on the val split (forcevision/intervals.py)
+  coverage: 0.9      # nominal share of frames inside; null → none. Wraps any head: ŷ ± q, or scaled by its σ
+                     # (uncertainty=gaussian), or around its quantiles (uncertainty=quantile)
+
+alarm:               # excess-force alarms evaluated as events (forcevision/alarms.py; metrics.json: alarm)
+  threshold: 20.0    # newtons on |F|, or a fraction of the training max as "0.3max"
+  min_frames: 2      # a predicted excess must last this many frames to raise an alarm (debounce)
+  merge_gap: 2       # predicted episodes at most this many frames apart are one alarm
+  tolerance: 0       # frames an alarm may precede or follow a true episode and still count as its detection
+
+report:              # errors by condition (forcevision/breakdown.py; metrics.json: breakdown)
+  conditions: [view, specimen, tool]   # recording meta keys to break down by (those whose value varies)
+  contact_n: 2.0     # |F| below this is rest; above it a frame is loading (|F| rising) or unloading
+  phase_frames: 2    # frames each side for the rising/falling test

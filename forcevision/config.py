@@ -3,7 +3,8 @@
 Every registry entry is stored in Hydra's ConfigStore under its group (``model/encoder``,
 ``model/fusion``, ``model/temporal``) as ``{name: ..., **constructor defaults}``, so a plugin's
 encoder is selectable as ``model/encoder@model.encoders.rgb=my_encoder``. A YAML file of the same
-name in ``conf/`` takes precedence (Hydra searches the file tree first).
+name in ``conf/``, or in a tree that a Hydra search-path plugin adds (a plugin package's own configs),
+takes precedence: no node is stored for it.
 """
 
 from __future__ import annotations
@@ -17,17 +18,38 @@ from omegaconf import DictConfig, OmegaConf
 from forcevision.registry import REGISTRIES
 
 
-def register_component_configs() -> int:
-    """Store a config node for every registered component; returns how many were stored."""
+def _file_sources() -> list[Any]:
+    """The config sources of forcevision's search path that hold files: its conf/ tree and the trees that
+    search-path plugins add (Hydra's own and the ConfigStore left out)."""
+    from hydra._internal.config_repository import ConfigRepository
+    from hydra._internal.utils import create_config_search_path
+
     from forcevision.paths import config_dir
 
+    repo = ConfigRepository(create_config_search_path(str(config_dir())))
+    return [s for s in repo.get_sources() if s.provider not in ("hydra", "schema") and s.available()]
+
+
+def _drop_stored(cs: ConfigStore, group: str, name: str) -> None:
+    """Remove a node this module stored earlier for an option that now has a YAML on the search path."""
+    node: Any = cs.repo
+    for part in group.split("/"):
+        node = node.get(part, {})
+    if getattr(node.get(f"{name}.yaml"), "provider", None) == "forcevision":
+        del node[f"{name}.yaml"]
+
+
+def register_component_configs() -> int:
+    """Store a config node for every registered component; returns how many were stored."""
     cs = ConfigStore.instance()
-    root = config_dir()
+    sources = _file_sources()
     count = 0
     for registry in REGISTRIES.values():
         for entry in registry.entries():
-            if (root / registry.group / f"{entry.name}.yaml").is_file():
-                continue  # the YAML is the option; a same-named node would become its schema
+            if any(s.is_config(f"{registry.group}/{entry.name}") for s in sources):
+                # the YAML is the option; a same-named node would become its schema (Hydra merges the two)
+                _drop_stored(cs, registry.group, entry.name)
+                continue
             node = {"name": entry.name, **entry.defaults(registry.injected)}
             cs.store(group=registry.group, name=entry.name, node=node, provider="forcevision")
             count += 1

@@ -40,11 +40,21 @@ def load_checkpoint(path: str | Path) -> ForceLitModule:
     with weights_from_checkpoint():  # no pretrained download or weights file: the state dict has them all
         module = ForceLitModule(**checkpoint["hyper_parameters"])
     module.load_state_dict(checkpoint["state_dict"])
+    module.on_load_checkpoint(
+        checkpoint
+    )  # what the checkpoint carries besides weights (e.g. the calibration)
     return module.eval()
 
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate ``cfg.ckpt_path`` on ``cfg.data``; return the metrics written to the run dir."""
+    from forcevision.progress import quiet_mode
+
+    with quiet_mode(cfg.get("quiet")):  # quiet=true: no bars (CI logs); the summary is still printed
+        return _run(cfg)
+
+
+def _run(cfg: DictConfig) -> dict[str, Any]:
     started = time.perf_counter()
     module = load_checkpoint(cfg.ckpt_path)
     est, targets, provenance = module.estimator, module.targets, module.provenance

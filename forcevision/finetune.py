@@ -16,7 +16,7 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
-from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
+from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint, RichProgressBar
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, Dataset
 
@@ -25,6 +25,7 @@ from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Recording
 from forcevision.models.base import Encoder
 from forcevision.models.weights import set_frozen
+from forcevision.progress import training_callbacks
 from forcevision.safety import safe_load
 
 __all__ = ["FrameRegression", "finetune_encoders", "per_frame_targets"]
@@ -133,6 +134,8 @@ def finetune_encoders(
             if has_val:
                 best = ModelCheckpoint(dirpath=tmp, monitor="finetune/val_mae", mode="min", save_top_k=1)
                 callbacks = [best, EarlyStopping(monitor="finetune/val_mae", mode="min", patience=patience)]
+            # the rich bar (batches done/total, elapsed, ETA) where forcevision.progress draws bars
+            callbacks, show_bar = training_callbacks([*callbacks, RichProgressBar()], progress)
             trainer = L.Trainer(
                 max_epochs=int(epochs),
                 accelerator=accelerator,
@@ -141,7 +144,7 @@ def finetune_encoders(
                 logger=False,
                 callbacks=callbacks,
                 enable_checkpointing=has_val,
-                enable_progress_bar=progress,
+                enable_progress_bar=show_bar,
                 enable_model_summary=False,
                 num_sanity_val_steps=0,
             )

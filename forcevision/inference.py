@@ -155,6 +155,20 @@ class TorchBackend:
         with torch.inference_mode():
             return self._newtons(self.estimator.head(self._on_device(features)))
 
+    def interval(self, features: Mapping[str, torch.Tensor], force: float) -> tuple[float, float] | None:
+        """The checkpoint's calibrated interval (N) around ``force`` for one window ``{slot: [1, W, D]}``;
+        None without a calibration. An absolute calibration is ±q; a scaled or quantile one runs the
+        uncertainty heads on the window."""
+        if not getattr(self.module, "calibration", None):
+            return None
+        extra = None
+        if self.estimator.uncertainty != "none":
+            with torch.inference_mode():
+                extra = self.estimator.head_outputs(self._on_device(features))
+                extra.pop("force")
+        bounds = self.module.interval(torch.tensor([force]), extra)
+        return None if bounds is None else (float(bounds[0][0]), float(bounds[1][0]))
+
     def sequence(self, features: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """``{slot: [1, L, D]}`` raw features of one sequence → ``[L − rf + 1]`` newtons of every target.
 

@@ -7,8 +7,7 @@ lists them); :func:`ingest` is the same from Python.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,8 +18,9 @@ from forcevision.data.recording import Recording
 from forcevision.data.store import write_store
 from forcevision.data.sync import SyncReport, apply_rebias
 from forcevision.hydra_app import drop_unset, run_app
+from forcevision.progress import progress_bar, quiet_mode
 
-INGEST_FORMATS = ("gao2018", "folder", "video", "rosbag")
+INGEST_FORMATS = ("gao2018", "folder", "video", "video_csv", "rosbag")
 OPTIONS = (
     "sync",
     "on_error",
@@ -30,35 +30,17 @@ OPTIONS = (
     "specimen",
     "video",
     "show",
+    "quiet",
     "topics",
     "stamp",
     "intrinsics",
+    "force_csv",
+    "time_column",
+    "time_unit",
+    "force_columns",
+    "video_start",
+    "fps",
 )
-
-
-@contextmanager
-def _progress(show: bool, label: str) -> Iterator[Callable[[int], Callable[[int], None]]]:
-    """A factory ``start(total) -> advance(n)`` backed by a rich progress bar (or nothing)."""
-    if not show:
-        yield lambda total: lambda n: None
-        return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        transient=False,
-    ) as bar:
-        task = bar.add_task(label, total=None)
-
-        def start(total: int) -> Callable[[int], None]:
-            bar.update(task, total=total, completed=0)
-            return lambda n: bar.advance(task, n)
-
-        yield start
-        bar.update(task, completed=bar.tasks[0].total or 0)
 
 
 def _is_inside(a: Path, b: Path) -> bool:
@@ -112,6 +94,11 @@ def _read(fmt: str, source: Path, opts: Mapping[str, Any], start: Callable[[int]
             intrinsics=opts.get("intrinsics"),
             **common,
         )
+    if fmt == "video_csv":
+        from forcevision.data.formats.video_csv import read_video_csv
+
+        keys = ("force_csv", "video", "time_column", "time_unit", "force_columns", "video_start", "fps")
+        return read_video_csv(source, **{k: opts[k] for k in keys if opts.get(k) is not None}, **common)
     from forcevision.data.formats.video import read_video_recording
 
     return read_video_recording(source, video=opts.get("video"), **common)
@@ -185,8 +172,12 @@ def ingest(format: str, source: str | Path, out: str | Path, **options: Any) -> 
         raise ValueError(f"out '{out}' and source '{source}' overlap; the source must stay untouched")
     show = bool(options.get("show", True))
     t0 = time.perf_counter()
-    with _progress(show, f"reading {format} frames") as start:
-        rec = _read(format, source, options, start)
+    with (
+        quiet_mode(options.get("quiet")),
+        progress_bar(None, f"reading {format} frames", enabled=show) as bar,
+    ):
+        rec = _read(format, source, options, bar.restart)
+        bar.finish()
     for key in ("view", "specimen"):
         if options.get(key) is not None:
             rec.meta[key] = options[key]

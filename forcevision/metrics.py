@@ -195,7 +195,8 @@ class ForceMetrics(MetricCollection):
 
     Use one instance per stage in a LightningModule, ``update(pred, target)`` with forces in newtons
     (any matching shapes; they are flattened), then ``compute_dict()`` for the JSON summary or
-    ``compute_scalars()`` for ``log_dict``; ``reset()`` between epochs.
+    ``compute_scalars()`` for ``log_dict``; ``reset()`` between epochs. Under DDP every value (``n`` too)
+    is over all ranks' samples: torchmetrics syncs the states on ``compute``.
     """
 
     def __init__(
@@ -237,8 +238,13 @@ class ForceMetrics(MetricCollection):
 
     @property
     def n(self) -> int:
-        """Samples accumulated so far."""
-        return int(self["per_bin"].count.sum().item())
+        """Samples accumulated so far, over every DDP rank: the synced bin counts (a collective when a
+        process group is up, so every rank asks, as it does for the other metrics)."""
+        per_bin = self["per_bin"]
+        distributed = torch.distributed.is_available() and torch.distributed.is_initialized()
+        if per_bin.update_count == 0 and not distributed:
+            return 0
+        return int(per_bin.compute()[:, 0].sum().item())
 
     def compute_dict(self) -> dict[str, Any]:
         """The JSON-serialisable summary (see :func:`summarise`)."""

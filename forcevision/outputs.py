@@ -96,13 +96,18 @@ def write_metrics(path: str | os.PathLike[str], metrics: Mapping[str, Any]) -> P
 
 
 PREDICTION_COLUMNS = ("split", "recording", "frame", "t", "reference", "prediction")
+#: written after those when the rows carry them: the calibrated interval (forcevision/intervals.py), then
+#: what the head gave before calibration (σ of a Gaussian head, or its raw quantiles)
+INTERVAL_COLUMNS = ("lower", "upper", "scale", "lower_raw", "upper_raw")
 
 
 def write_predictions(path: str | os.PathLike[str], rows: Iterable[Mapping[str, Any]]) -> Path:
-    """predictions.csv with one row per evaluated frame."""
+    """predictions.csv with one row per evaluated frame (and its interval where one was calibrated)."""
+    rows = list(rows)
+    columns = PREDICTION_COLUMNS + tuple(c for c in INTERVAL_COLUMNS if rows and c in rows[0])
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=PREDICTION_COLUMNS, lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: row[k] for k in PREDICTION_COLUMNS})
+        writer.writerow({k: row[k] for k in columns})
     return atomic_write_text(path, buf.getvalue())

@@ -23,15 +23,18 @@ from omegaconf import DictConfig, OmegaConf
 from forcevision import discovery
 from forcevision.config import to_container
 from forcevision.data.features import FeatureCache, canonical_precision, extract_features, feature_statistics
+from forcevision.data.sharding import Shard
 from forcevision.data.windows import evenly_spaced
 from forcevision.finetune import finetune_encoders, per_frame_targets
 from forcevision.lit.datamodule import ForceDataModule
+from forcevision.lit.ddp import leave_process_group, start_ranks
 from forcevision.lit.module import ForceLitModule
 from forcevision.metrics import evaluate_arrays
 from forcevision.models.estimator import ForceEstimator
 from forcevision.models.weights import set_frozen
 from forcevision.outputs import atomic_write_text, run_output_dir
-from forcevision.reporting import baselines, prediction_rows, write_figures, write_outputs
+from forcevision.progress import quiet_mode, training_callbacks
+from forcevision.reporting import baselines, finish_loggers, prediction_rows, write_figures, write_outputs
 from forcevision.runtime import keep_freed_memory
 from forcevision.safety import UnsafeConfigError, check_targets, safe_load
 from forcevision.targets import TargetStatistics
@@ -47,10 +50,14 @@ __all__ = [
     "assemble",
     "evaluate",
     "evaluation_trainer",
+    "event_reports",
     "objective",
+    "quick_check_data",
+    "quick_check_targets",
     "resume_checkpoint",
     "run",
     "serve_features",
+    "store_calibration",
     "spread_sample",
 ]
 
@@ -85,15 +92,45 @@ def spread_sample(frames: dict[int, np.ndarray], at_most: int) -> dict[int, np.n
     return {rec: evenly_spaced(idx, round(len(idx) * at_most / total)) for rec, idx in frames.items()}
 
 
+def quick_check_targets(fast_dev_run: Any, batch_size: int) -> int:
+    """Target frames per split that ``trainer.fast_dev_run`` reads (true → 1 batch, n → n), else 0."""
+    if fast_dev_run is None or fast_dev_run is False:
+        return 0
+    if fast_dev_run is True:
+        return batch_size
+    if isinstance(fast_dev_run, int) and fast_dev_run >= 0:
+        return int(fast_dev_run) * batch_size
+    raise ValueError(
+        f"trainer.fast_dev_run: expected true, false or a number of batches, got {fast_dev_run!r}"
+    )
+
+
+#: split methods that split every recording alike: a quick check needs only the first recording
+_PER_RECORDING_SPLITS = ("blocked", "random")
+
+
+def quick_check_data(data: Mapping[str, Any]) -> dict[str, Any]:
+    """The data config a quick check reads: the synthetic benchmark's first recording alone where the split
+    cuts every recording alike (recording i does not depend on how many follow it), else ``data`` as is."""
+    split = data.get("split")
+    method = "all" if split == "all" else (split or {}).get("method") or "blocked"
+    synthetic = data.get("root") is None or data.get("format") == "synthetic"
+    if not synthetic or method not in _PER_RECORDING_SPLITS:
+        return dict(data)
+    return {**data, "synthetic": {**(data.get("synthetic") or {}), "n_recordings": 1}}
+
+
 def serve_features(
     estimator: ForceEstimator,
     dm: ForceDataModule,
     extract: Mapping[str, Any],
     cache_dir: str | Path | None,
     splits: tuple[str, ...] | None = None,
+    shard: Shard | None = None,
 ) -> tuple[ForceDataModule, list[dict[str, np.ndarray]]]:
     """Encode (or read from the cache) every frame the splits' windows need, as ``extract`` says; return a
-    data module that serves those features instead of raw frames (``dm`` itself is left as it was)."""
+    data module that serves those features instead of raw frames (``dm`` itself is left as it was).
+    ``shard``: this rank's share of a multi-process run; the ranks fill the shared cache together."""
     features = extract_features(
         estimator,
         dm.recordings,
@@ -104,6 +141,7 @@ def serve_features(
         precision=canonical_precision(extract["precision"]),
         num_workers=int(extract.get("num_workers", 0)),
         cache=FeatureCache(cache_dir) if extract.get("cache") and cache_dir else None,
+        shard=shard,
     )
     served = copy.copy(dm)
     served.use_features(features, splits)
@@ -139,8 +177,9 @@ def _finetune(cfg: DictConfig, estimator: ForceEstimator, dm: ForceDataModule) -
     )
 
 
-def assemble(cfg: DictConfig) -> RunParts:
-    """Build every part of a training run from its resolved config (staged: fill the feature cache)."""
+def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
+    """Build every part of a training run from its resolved config (staged: fill the feature cache; with
+    ``shard``, one rank of several, each encoding its share into the shared cache)."""
     if cfg.train_mode not in TRAIN_MODES:
         raise ValueError(f"train_mode: unknown mode '{cfg.train_mode}'; valid: {', '.join(TRAIN_MODES)}")
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)  # same seed → same random init → cache hits
@@ -151,6 +190,9 @@ def assemble(cfg: DictConfig) -> RunParts:
     estimator = ForceEstimator(**model_cfg, seed=int(cfg.seed if encoder_seed is None else encoder_seed))
     data_cfg = to_container(cfg.data)
     data_cfg["points"] = {**(data_cfg.get("points") or {}), "displacement": estimator.points_displacement}
+    quick = quick_check_targets(cfg.trainer.get("fast_dev_run"), int(data_cfg.get("batch_size", 32)))
+    if quick:
+        data_cfg = quick_check_data(data_cfg)
     dm = ForceDataModule(
         data_cfg,
         estimator.lookbehind,
@@ -161,6 +203,8 @@ def assemble(cfg: DictConfig) -> RunParts:
         seed=int(cfg.seed),
     )
     dm.setup()
+    if quick:  # fast_dev_run: its batches' windows are all that is read, fine-tuned on and encoded
+        dm.keep_first_targets(quick)
     targets = TargetStatistics.of(
         dm.targets("train"),
         float(cfg.metrics.bin_width),
@@ -171,7 +215,9 @@ def assemble(cfg: DictConfig) -> RunParts:
     if cfg.train_mode == "staged":
         for encoder in estimator.encoders.values():
             set_frozen(encoder)
-        dm, features = serve_features(estimator, dm, to_container(cfg.extract), cfg.paths.cache_dir)
+        dm, features = serve_features(
+            estimator, dm, to_container(cfg.extract), cfg.paths.cache_dir, shard=shard
+        )
         statistics = feature_statistics(features, dm.training_frames())
     else:  # end_to_end: the initial encoders' statistics over (a sample of) the training frames
         sample = spread_sample(dm.training_frames(), END_TO_END_STATISTICS_FRAMES)
@@ -229,7 +275,8 @@ def evaluate(
 
     The metrics come from the collected predictions with the same code as the baselines
     (:func:`forcevision.metrics.evaluate_arrays`), with the training split's ``max_abs_force`` as the
-    percent-of-max divisor and bin range, so a checkpoint scores the same way on any data.
+    percent-of-max divisor and bin range, so a checkpoint scores the same way on any data. Each target
+    frame of a split is scored exactly once (checked: a repeat or a gap is an error, not a number).
     """
     if trainer.world_size != 1:
         raise ValueError(
@@ -240,12 +287,82 @@ def evaluate(
     trainer.test(module, dataloaders=dm.test_dataloader(), verbose=False)
     results = {}
     for split, chunks in module.eval_predictions.items():
+        _check_scored_once(split, chunks, dm.splits[split])
         if chunks:
             ref = torch.cat([c["reference"] for c in chunks]).numpy()
             pred = torch.cat([c["prediction"] for c in chunks]).numpy()
             results[split] = evaluate_arrays(ref, pred, max_abs_force, bin_width)
     rows = prediction_rows(module.eval_predictions, [r.name for r in dm.recordings])
     return results, rows
+
+
+def _check_scored_once(
+    split: str, chunks: list[dict[str, torch.Tensor]], targets: list[tuple[int, np.ndarray]]
+) -> None:
+    """Raise unless the predictions of ``split`` cover its target frames once each (no repeat, no gap)."""
+    expected = {(int(rec), int(f)) for rec, idx in targets for f in idx}
+    got = [
+        (int(r), int(f))
+        for c in chunks
+        for r, f in zip(c["recording"].reshape(-1).tolist(), c["frame"].reshape(-1).tolist(), strict=True)
+    ]
+    if len(got) != len(expected) or set(got) != expected:
+        raise RuntimeError(
+            f"evaluate: split '{split}' has {len(expected)} target frames but {len(got)} predictions of "
+            f"{len(set(got))} distinct frames; every window must be scored once (a distributed sampler "
+            "repeats or drops some: use evaluation_trainer(), one device, no batch limits)"
+        )
+
+
+def event_reports(
+    cfg: DictConfig,
+    rows: list[dict[str, Any]],
+    module: ForceLitModule,
+    dm: ForceDataModule,
+    targets: TargetStatistics,
+) -> dict[str, Any]:
+    """What per-frame MAE does not say, from the prediction rows: calibrated intervals (written into the rows
+    too), excess-force alarms as events, and the errors by condition (issue 14)."""
+    from forcevision.alarms import AlarmSpec, alarm_report, resolve_threshold
+    from forcevision.breakdown import breakdown
+    from forcevision.intervals import calibrate_rows
+
+    out: dict[str, Any] = {}
+    coverage = (cfg.get("intervals") or {}).get("coverage")
+    if coverage is not None:
+        calibration, per_split = calibrate_rows(rows, float(coverage))
+        if calibration is not None:
+            out["intervals"] = {**calibration.to_dict(), **per_split}
+            module.calibration = calibration.to_dict()  # saved with the checkpoint for predict and stream
+    alarm = dict(cfg.get("alarm") or {})
+    if alarm.get("threshold") is not None:
+        spec = AlarmSpec(
+            threshold=resolve_threshold(alarm["threshold"], targets.max_abs_force),
+            min_frames=int(alarm.get("min_frames", 2)),
+            merge_gap=int(alarm.get("merge_gap", 2)),
+            tolerance=int(alarm.get("tolerance", 0)),
+        )
+        out["alarm"] = alarm_report(rows, spec, lookahead=module.estimator.lookahead)
+    report = dict(cfg.get("report") or {})
+    out["breakdown"] = breakdown(
+        rows,
+        {r.name: r.meta for r in dm.recordings},
+        bin_width=targets.bin_width,
+        contact_n=float(report.get("contact_n", 2.0)),
+        phase_frames=int(report.get("phase_frames", 2)),
+        conditions=tuple(report.get("conditions") or ()),
+    )
+    return out
+
+
+def store_calibration(checkpoint: Path, calibration: Mapping[str, Any]) -> None:
+    """Add the interval calibration to a checkpoint written before it existed (atomically: a temporary file
+    in the same folder, then a rename), so the checkpoint alone gives predict and stream their intervals."""
+    state = safe_load(checkpoint, map_location="cpu")
+    state["calibration"] = dict(calibration)
+    partial = checkpoint.with_name(checkpoint.name + ".partial")
+    torch.save(state, partial)
+    partial.replace(checkpoint)
 
 
 def objective(metrics: Mapping[str, Any], optimized_metric: str) -> float | None:
@@ -275,7 +392,7 @@ RESUME_MODES = ("auto", "never")
 #: the checkpoint a run leaves after every epoch (``callbacks.model_checkpoint.save_last``)
 LAST_CHECKPOINT = Path("checkpoints") / "last.ckpt"
 #: config keys that may differ between an interrupted run and its resumption
-_RESUME_FREE_KEYS = ("ckpt_path", "resume")
+_RESUME_FREE_KEYS = ("ckpt_path", "resume", "quiet")  # quiet: progress bars only
 
 
 def _config_lines(text: str) -> dict[str, str]:
@@ -330,7 +447,15 @@ def resume_checkpoint(cfg: DictConfig, out_dir: Path) -> str | None:
 
 
 def run(cfg: DictConfig) -> dict[str, Any]:
-    """Train, evaluate val and test with the best checkpoint, write the run outputs; return metrics."""
+    """Train, evaluate val and test with the best checkpoint, write the run outputs; return metrics.
+
+    ``quiet: true`` (or ``FORCEVISION_QUIET=1``) turns the progress bars off; the summary is still printed.
+    """
+    with quiet_mode(cfg.get("quiet")):
+        return _run(cfg)
+
+
+def _run(cfg: DictConfig) -> dict[str, Any]:
     started = time.perf_counter()
     check_targets(cfg)  # every _target_ (trainer, callbacks, loggers) allow-listed before anything runs
     keep_freed_memory()  # no page-fault storm from re-mapped activations (forcevision/runtime.py)
@@ -338,20 +463,29 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     out_dir.mkdir(parents=True, exist_ok=True)
     resume = resume_checkpoint(cfg, out_dir)
     atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
-    parts = assemble(cfg)
+    # trainer=ddp: the other local ranks start now (not at fit), so that they build the feature cache together
+    shard = start_ranks(cfg.trainer)
+    parts = assemble(cfg, shard=shard)
     module, dm = parts.module, parts.datamodule
 
     from hydra.utils import instantiate
 
+    callbacks, show_bar = (
+        training_callbacks(  # the config's RichProgressBar: off when quiet or not a terminal
+            _instantiate_all(cfg.get("callbacks")), bool(cfg.trainer.get("enable_progress_bar", True))
+        )
+    )
     trainer: L.Trainer = instantiate(
         cfg.trainer,
-        callbacks=_instantiate_all(cfg.get("callbacks")),
+        callbacks=callbacks,
         logger=_instantiate_all(cfg.get("logger")) or False,
+        enable_progress_bar=show_bar,
     )
     if resume is not None:
         print(f"resuming from {resume}")
     trainer.fit(module, datamodule=dm, ckpt_path=resume, weights_only=True if resume else None)
-    if not trainer.is_global_zero:  # multi-process fit: rank 0 alone evaluates and writes the outputs
+    leave_process_group(trainer)  # multi-process fit: the ranks part here, so each window is scored once
+    if not trainer.is_global_zero:  # rank 0 alone evaluates, on one device, and writes the outputs
         return {}
     best = getattr(trainer.checkpoint_callback, "best_model_path", "") if trainer.checkpoint_callback else ""
     if best:
@@ -366,6 +500,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     )
 
     metrics: dict[str, Any] = dict(results)
+    metrics.update(event_reports(cfg, rows, module, dm, parts.targets))
+    if best and module.calibration is not None:
+        store_calibration(Path(best), module.calibration)
     metrics["baselines"] = baselines(dm, parts.targets.max_abs_force, parts.targets.bin_width)
     metrics["pretrained"] = dict(module.provenance["pretrained"])
     if parts.finetune:
@@ -384,9 +521,22 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     metrics["extract_precision"] = str(module.provenance["extract_precision"])
     if dm.rest_sources:
         metrics["rest_depth"] = dict(dm.rest_sources)
+    if dm.depth_glitches:
+        metrics["depth_glitches"] = {
+            "action": str((cfg.data.get("depth_glitches") or {}).get("action", "keep")),
+            "frames": dict(dm.depth_glitches),
+        }
     name = str(cfg.get("optimized_metric") or "val/mae")
     metrics["optimized_metric"] = {"name": name, "value": objective(metrics, name)}
+    quick = quick_check_targets(cfg.trainer.get("fast_dev_run"), dm.batch_size)
+    if quick:  # say so next to the numbers: they come from a few windows, not from the benchmark
+        metrics["quick_check"] = {"targets_per_split": quick, "recordings": len(dm.recordings)}
+        print(
+            f"fast_dev_run: a check of the pipeline on the first {quick} target frames of each split "
+            f"({len(dm.recordings)} recording(s)); the numbers below are not results"
+        )
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
     figures = write_figures(out_dir, metrics, rows, list(trainer.loggers))
+    finish_loggers(trainer.loggers)  # TensorBoard's file closed, the wandb run finished: all on disk
     write_outputs(out_dir, metrics, rows, **({"checkpoint": Path(best)} if best else {}), **figures)
     return metrics

@@ -18,19 +18,62 @@ from matplotlib.figure import Figure  # noqa: E402
 def force_over_time(
     rows: Sequence[Mapping[str, Any]], split: str = "test", max_recordings: int = 4
 ) -> Figure:
-    """Reference and predicted force against frame, one panel per recording (Fig. 1A)."""
+    """Reference and predicted force against frame, one panel per recording (Fig. 1A); the calibrated
+    prediction interval as a band where the rows carry one."""
     chosen = [r for r in rows if r["split"] == split]
     names = list(dict.fromkeys(r["recording"] for r in chosen))[:max_recordings]
     fig, axes = plt.subplots(len(names) or 1, 1, figsize=(8, 2.4 * max(len(names), 1)), squeeze=False)
     for ax, name in zip(axes[:, 0], names, strict=False):
         sel = sorted((r for r in chosen if r["recording"] == name), key=lambda r: int(r["frame"]))
         frames = [int(r["frame"]) for r in sel]
+        if sel and "lower" in sel[0]:  # the calibrated interval as a band (infinite bounds are not drawn)
+            lower = np.array([float(r["lower"]) for r in sel])
+            upper = np.array([float(r["upper"]) for r in sel])
+            finite = np.isfinite(lower) & np.isfinite(upper)
+            ax.fill_between(
+                frames,
+                np.where(finite, lower, np.nan),
+                np.where(finite, upper, np.nan),
+                alpha=0.25,
+                lw=0,
+                label="interval",
+                color="tab:orange",
+            )
         ax.plot(frames, [float(r["reference"]) for r in sel], label="reference", lw=1.5)
         ax.plot(frames, [float(r["prediction"]) for r in sel], label="prediction", lw=1.0)
         ax.set_title(f"{name} ({split})", fontsize=9)
         ax.set_ylabel("force (N)")
     axes[-1, 0].set_xlabel("frame")
     axes[0, 0].legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def alarm_timeline(
+    rows: Sequence[Mapping[str, Any]], split: str, threshold: float, max_recordings: int = 4
+) -> Figure:
+    """|F| reference and predicted against time with the alarm threshold; true over-threshold frames shaded
+    below the axis and predicted ones above it, so late, missed and false alarms show at a glance."""
+    chosen = [r for r in rows if r["split"] == split]
+    names = list(dict.fromkeys(r["recording"] for r in chosen))[:max_recordings]
+    fig, axes = plt.subplots(len(names) or 1, 1, figsize=(8, 2.2 * max(len(names), 1)), squeeze=False)
+    for ax, name in zip(axes[:, 0], names, strict=False):
+        sel = sorted((r for r in chosen if r["recording"] == name), key=lambda r: int(r["frame"]))
+        t = (np.array([int(r["t"]) for r in sel]) - int(sel[0]["t"])) / 1e9
+        ref = np.abs([float(r["reference"]) for r in sel])
+        pred = np.abs([float(r["prediction"]) for r in sel])
+        ax.plot(t, ref, lw=1.4, label="|reference|")
+        ax.plot(t, pred, lw=1.0, label="|prediction|")
+        ax.axhline(threshold, color="k", ls="--", lw=0.8, label=f"threshold {threshold:g} N")
+        top = max(float(ref.max()), float(pred.max()), threshold) * 1.05
+        ax.fill_between(
+            t, 0, top, where=ref >= threshold, color="tab:blue", alpha=0.12, lw=0, label="true excess"
+        )
+        ax.fill_between(t, 0, top, where=pred >= threshold, color="tab:red", alpha=0.12, lw=0, label="alarm")
+        ax.set_title(f"{name} ({split})", fontsize=9)
+        ax.set_ylabel("|force| (N)")
+    axes[-1, 0].set_xlabel("time (s)")
+    axes[0, 0].legend(loc="upper left", fontsize=7, ncol=3)
     fig.tight_layout()
     return fig
 

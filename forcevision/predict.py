@@ -72,7 +72,7 @@ PREDICTION_FILE = "predictions.csv"
 DEFAULT_FPS = 30.0
 #: windows per head batch (features only: cheap)
 WINDOW_BATCH = 256
-#: what the head gives besides the force (N), as predictions.csv columns: none gives an interval yet
+#: the calibrated interval (N) of a checkpoint that carries one (intervals.coverage at training), as columns
 INTERVAL_COLUMNS = {"lower": "lower_n", "upper": "upper_n"}
 _DIGITS = re.compile(r"(\d+)")
 
@@ -241,7 +241,13 @@ def source_inputs(source: Source, recording: Recording | None = None, depth_give
     if source.is_raw:
         return {"rgb", *DEPTH_INPUTS} if depth_given else {"rgb"}
     has_state = recording is not None and recording.state is not None
-    return {"rgb", *DEPTH_INPUTS, *(("state", "indentation") if has_state else ())}
+    # an RGB-only store (ingest format=video_csv) keeps depth as [T, 0, 0]: no depth-based input then
+    has_depth = recording is None or (len(recording.depth) > 0 and recording.depth[0].size > 0)
+    return {
+        "rgb",
+        *(DEPTH_INPUTS if has_depth else ()),
+        *(("state", "indentation") if has_state and has_depth else ("state",) if has_state else ()),
+    }
 
 
 def check_inputs(module: ForceLitModule, available: set[str], ckpt_path: str, source: Source) -> None:
@@ -302,11 +308,11 @@ def window_predictions(
 ) -> dict[str, np.ndarray]:
     """The head over every target of the recording in one sequence-level pass (``forward_sequence``: the
     TCN runs fully convolutionally, equal to per-window within 1e-5) on the cached features: ``frame``
-    and ``force`` (N). A head that gives an interval (``lower`` and ``upper``, N, become predictions.csv
-    columns) plugs in here.
+    and ``force`` (N); with the checkpoint's calibrated interval, ``lower`` and ``upper`` (N, predictions.csv
+    columns lower_n, upper_n).
     """
     module.to(device).eval()
-    frames, forces = [], []
+    frames, forces, bounds = [], [], []
     with torch.inference_mode():
         for rec, targets in dm.splits["all"]:
             if not len(targets):
@@ -320,9 +326,17 @@ def window_predictions(
             force = normalised * module.target_std + module.target_mean
             frames.append(np.asarray(targets))
             forces.append(force.float().cpu().numpy().reshape(-1))
+            extra = {k: v[0] for k, v in module.estimator.uncertainty_sequence(features).items()}
+            interval = module.interval(force, extra)
+            if interval is not None:
+                bounds.append([b.numpy().reshape(-1) for b in interval])
     if not frames:
         return {"frame": np.zeros(0, np.int64), "force": np.zeros(0, np.float32)}
-    return {"frame": np.concatenate(frames), "force": np.concatenate(forces)}
+    out = {"frame": np.concatenate(frames), "force": np.concatenate(forces)}
+    if bounds:  # the checkpoint's calibrated interval (forcevision/intervals.py)
+        out["lower"] = np.concatenate([b[0] for b in bounds])
+        out["upper"] = np.concatenate([b[1] for b in bounds])
+    return out
 
 
 def predict_frames(
@@ -361,7 +375,10 @@ def predict_frames(
 
 # -- outputs ------------------------------------------------------------------------------------
 def _number(value: float) -> str:
-    """A CSV cell: six decimals, empty for NaN (no prediction / no reference)."""
+    """A CSV cell: six decimals, empty for NaN (no prediction / no reference), ``inf``/``-inf`` for an
+    unbounded interval (a calibration on too few val frames for its coverage)."""
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
     return f"{value:.6f}" if math.isfinite(value) else ""
 
 
@@ -383,11 +400,20 @@ def write_prediction_csv(
 
 
 def force_figure(
-    time_s: np.ndarray, force: np.ndarray, reference: np.ndarray | None, threshold: float | None, title: str
+    time_s: np.ndarray,
+    force: np.ndarray,
+    reference: np.ndarray | None,
+    threshold: float | None,
+    title: str,
+    interval: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Figure:
-    """Predicted (and reference) force against time, with the excess-force threshold."""
+    """Predicted (and reference) force against time, with the excess-force threshold and, where the
+    checkpoint is calibrated, the prediction interval as a band."""
     fig = Figure(figsize=(8, 3))  # no pyplot: no GUI backend, no global figure registry
     ax = fig.subplots()
+    if interval is not None:
+        lower, upper = (np.where(np.isfinite(b), b, np.nan) for b in interval)
+        ax.fill_between(time_s, lower, upper, alpha=0.25, lw=0, color="tab:orange", label="interval")
     if reference is not None:
         ax.plot(time_s, reference, label="reference", lw=1.5)
     ax.plot(time_s, force, label="prediction", lw=1.0)
@@ -460,6 +486,13 @@ def score(
 
 def run(cfg: DictConfig) -> dict[str, Any]:
     """Predict ``cfg.source`` with ``cfg.ckpt_path``; write the outputs to ``cfg.out``; return a summary."""
+    from forcevision.progress import quiet_mode
+
+    with quiet_mode(cfg.get("quiet")):  # quiet=true: no bars (CI logs); the summary is still printed
+        return _run(cfg)
+
+
+def _run(cfg: DictConfig) -> dict[str, Any]:
     started = time.perf_counter()
     threshold, max_force, _ = (_positive(cfg, k) for k in ("threshold_n", "max_force_n", "fps"))
     trace_s = _positive(cfg, "trace_s", required=True) or 0.0  # required: never None
@@ -483,7 +516,8 @@ def run(cfg: DictConfig) -> dict[str, Any]:
     }
     from forcevision import plots
 
-    fig = force_figure(time_s, force, reference, threshold, f"{recording.name} ({source.kind})")
+    interval = (predictions["lower"], predictions["upper"]) if "lower" in predictions else None
+    fig = force_figure(time_s, force, reference, threshold, f"{recording.name} ({source.kind})", interval)
     paths["figure force_over_time"] = plots.save(fig, out_dir / "force_over_time.png")
     if cfg.overlay:
         full_scale = max_force or float(module.targets.max_abs_force)

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import functools
 import inspect
+import sys
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -42,12 +44,19 @@ class DuplicateComponentError(ValueError):
     """Two owners registered the same name without ``replace=True``."""
 
 
-def _distribution_of(module: str) -> str | None:
-    """The installed distribution that provides a top-level module, if any."""
+@functools.lru_cache(maxsize=4)
+def _top_level_distributions(path: tuple[str, ...]) -> Mapping[str, list[str]]:
+    """``packages_distributions()`` for one ``sys.path``: it reads every installed distribution's file list
+    (~0.3 s with ~200 installed), so it is read once per path, not once per registered component."""
     from importlib.metadata import packages_distributions
 
+    return packages_distributions()
+
+
+def _distribution_of(module: str) -> str | None:
+    """The installed distribution that provides a top-level module, if any."""
     top = module.split(".")[0]
-    dists = packages_distributions().get(top)
+    dists = _top_level_distributions(tuple(sys.path)).get(top)
     return dists[0] if dists else None
 
 

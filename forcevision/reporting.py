@@ -21,16 +21,28 @@ from forcevision.outputs import write_metrics, write_predictions
 
 __all__ = [
     "CURVES_FILE",
+    "RESULT_COLUMNS",
     "baselines",
     "curve_points",
+    "finish_loggers",
+    "log_results",
     "prediction_rows",
     "print_summary",
+    "results_markdown",
+    "results_rows",
     "write_figures",
     "write_outputs",
 ]
 
 #: per-epoch learning curves in the run dir: columns ``epoch, train_mae, val_mae`` (+ ``test_mae`` opt-in)
 CURVES_FILE = "curves.csv"
+#: the results table (summary, loggers): per evaluated split the model, then each vision-free baseline;
+#: ``mae_vs_median`` = MAE ÷ the median baseline's MAE on that split (below 1: the model beats it)
+RESULT_COLUMNS = ("split", "predictor", "mae", "rmse", "percent_of_max", "pearson_r", "n", "mae_vs_median")
+#: the results' numbers sent to loggers as scalars, ``results/<split>/<predictor>/<key>``
+_RESULT_SCALARS = ("mae", "rmse", "percent_of_max", "pearson_r", "mae_vs_median")
+_SPLITS = ("val", "test", "all")
+_RATIO_NOTE = "÷ median: MAE over the median baseline's MAE (below 1 beats it)"
 
 
 def prediction_rows(
@@ -40,13 +52,16 @@ def prediction_rows(
     rows = []
     for split, chunks in predictions.items():
         for chunk in chunks:
-            for rec, frame, t, ref, pred in zip(
-                chunk["recording"].tolist(),
-                chunk["frame"].tolist(),
-                chunk["t"].tolist(),
-                chunk["reference"].tolist(),
-                chunk["prediction"].tolist(),
-                strict=True,
+            extra = {k: chunk[k].tolist() for k in ("scale", "lower_raw", "upper_raw") if k in chunk}
+            for i, (rec, frame, t, ref, pred) in enumerate(
+                zip(
+                    chunk["recording"].tolist(),
+                    chunk["frame"].tolist(),
+                    chunk["t"].tolist(),
+                    chunk["reference"].tolist(),
+                    chunk["prediction"].tolist(),
+                    strict=True,
+                )
             ):
                 rows.append(
                     {
@@ -56,6 +71,7 @@ def prediction_rows(
                         "t": t,
                         "reference": f"{ref:.6f}",
                         "prediction": f"{pred:.6f}",
+                        **{k: f"{v[i]:.6f}" for k, v in extra.items()},
                     }
                 )
     return rows
@@ -102,7 +118,8 @@ def curve_points(out_dir: Path, column: str) -> list[tuple[int, float]]:
 def write_figures(
     out_dir: Path, metrics: Mapping[str, Any], rows: Sequence[Mapping[str, Any]], loggers: Sequence[Any] = ()
 ) -> dict[str, Path]:
-    """The paper's figures for this run in ``<out_dir>/figures``, also sent to image-capable loggers."""
+    """The paper's figures for this run in ``<out_dir>/figures``, also sent with the results table to the
+    loggers that show them (TensorBoard, wandb; see :func:`log_results`)."""
     from forcevision import plots
 
     split = "test" if "test" in metrics else next((s for s in ("all", "val") if s in metrics), None)
@@ -113,17 +130,14 @@ def write_figures(
         "correlation": plots.correlation(rows, split, metrics[split].get("pearson_r")),
         "per_bin_error": plots.per_bin_error(metrics[split]["per_bin"], title=f"{split} split"),
     }
+    alarm = (metrics.get("alarm") or {}).get(split)
+    if alarm:
+        figs["alarms"] = plots.alarm_timeline(rows, split, float(alarm["threshold_n"]))
     curves = {name: curve_points(out_dir, f"{name}_mae") for name in ("train", "val", "test")}
     curves = {name: points for name, points in curves.items() if points}
     if curves:
         figs["mae_against_epoch"] = plots.mae_against_epoch(curves, split=" / ".join(curves))
-    for name, fig in figs.items():
-        for logger in loggers:
-            experiment = getattr(logger, "experiment", None)
-            if hasattr(experiment, "add_figure"):  # TensorBoard
-                experiment.add_figure(name, fig)
-            elif hasattr(logger, "log_image"):  # Weights & Biases
-                logger.log_image(key=name, images=[fig])
+    log_results(loggers, metrics, figs)
     return {
         f"figure {name}": plots.save(fig, out_dir / "figures" / f"{name}.png") for name, fig in figs.items()
     }
@@ -134,6 +148,7 @@ def write_outputs(
 ) -> dict[str, Path]:
     """Write metrics.json and predictions.csv (atomically), print the summary and where things are."""
     paths = {
+        "run dir": out_dir,
         **({"config": out_dir / "config.yaml"} if (out_dir / "config.yaml").exists() else {}),
         "metrics": write_metrics(out_dir / "metrics.json", metrics),
         "predictions": write_predictions(out_dir / "predictions.csv", rows),
@@ -143,32 +158,157 @@ def write_outputs(
     return paths
 
 
-def print_summary(metrics: Mapping[str, Any], paths: Mapping[str, Path]) -> None:
-    """The model beside both baselines per evaluated split, then where each output is."""
+def results_rows(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The results table as rows of :data:`RESULT_COLUMNS`: per evaluated split (val, test, all), the model
+    then each baseline of ``metrics["baselines"]``, with the MAE ratio to that split's median baseline."""
+    rows = []
+    found = metrics.get("baselines") or {}
+    for split in _SPLITS:
+        blocks = [("model", metrics.get(split))] + [(name, b.get(split)) for name, b in found.items()]
+        median = ((found.get("median") or {}).get(split) or {}).get("mae")
+        for predictor, m in blocks:
+            if not isinstance(m, Mapping):
+                continue
+            mae = m.get("mae")
+            ratio = mae / median if mae is not None and median else None
+            rows.append(
+                {
+                    "split": split,
+                    "predictor": predictor,
+                    **{k: m.get(k) for k in ("mae", "rmse", "percent_of_max", "pearson_r", "n")},
+                    "mae_vs_median": ratio,
+                }
+            )
+    return rows
+
+
+def _fmt(x: Any, spec: str) -> str:
+    return "—" if x is None else format(x, spec)
+
+
+#: how each column is written in the tables: (header, format); the printed one leaves out RMSE (80 columns)
+_SHOWN = {
+    "split": ("split", ""),
+    "predictor": ("predictor", ""),
+    "mae": ("MAE (N)", ".3f"),
+    "rmse": ("RMSE (N)", ".3f"),
+    "percent_of_max": ("% of max", ".2f"),
+    "pearson_r": ("Pearson r", ".3f"),
+    "n": ("n", ""),
+    "mae_vs_median": ("÷ median", ".2f"),
+}
+_PRINTED = tuple(k for k in _SHOWN if k != "rmse")
+
+
+def _cells(row: Mapping[str, Any], keys: Sequence[str] = tuple(_SHOWN)) -> list[str]:
+    return [str(row[k]) if not _SHOWN[k][1] else _fmt(row[k], _SHOWN[k][1]) for k in keys]
+
+
+def results_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
+    """The results table as markdown (TensorBoard's text tab renders it)."""
+    lines = ["| " + " | ".join(h for h, _ in _SHOWN.values()) + " |", "|" + "---|" * len(_SHOWN)]
+    lines += ["| " + " | ".join(_cells(row)) + " |" for row in rows]
+    lines.append("")
+    lines.append(_RATIO_NOTE)
+    return "\n".join(lines)
+
+
+def log_results(
+    loggers: Sequence[Any], metrics: Mapping[str, Any], figures: Mapping[str, Any] | None = None
+) -> None:
+    """Send the figures, the results table and its numbers (``results/<split>/<predictor>/<key>``) to the
+    loggers that show them: TensorBoard (figures, a markdown text table, scalars) and wandb (images, a
+    ``wandb.Table``, the numbers in the run summary). The CSV logger keeps to its per-epoch file: the
+    run dir's metrics.json has the results. Only force plots and numbers are sent, never frames."""
+    figures = figures or {}
+    rows = results_rows(metrics)
+    scalars = {
+        f"results/{r['split']}/{r['predictor']}/{key}": float(r[key])
+        for r in rows
+        for key in _RESULT_SCALARS
+        if r[key] is not None
+    }
+    for logger in loggers:
+        experiment = getattr(logger, "experiment", None)
+        if hasattr(experiment, "add_figure"):  # TensorBoard
+            for name, fig in figures.items():
+                experiment.add_figure(name, fig, close=False)
+            if rows:
+                experiment.add_text("results", results_markdown(rows))
+            for key, value in scalars.items():
+                experiment.add_scalar(key, value)
+            experiment.flush()
+        elif hasattr(logger, "log_image"):  # Weights & Biases
+            for name, fig in figures.items():
+                logger.log_image(key=name, images=[fig])
+            if rows:
+                table = [[row[c] for c in RESULT_COLUMNS] for row in rows]
+                logger.log_table(key="results", columns=list(RESULT_COLUMNS), data=table)
+            experiment.summary.update(scalars)
+
+
+def finish_loggers(loggers: Sequence[Any]) -> None:
+    """Close what a run's loggers hold open once everything is logged: TensorBoard's event file is
+    flushed and closed, the wandb run is finished (offline: its files are complete on disk; a sweep's
+    next run then starts a run of its own instead of reusing this one)."""
+    for logger in loggers:
+        experiment = getattr(logger, "_experiment", None)
+        if experiment is None:
+            continue
+        if hasattr(experiment, "add_figure") and hasattr(experiment, "close"):  # TensorBoard
+            experiment.close()
+        elif hasattr(logger, "log_image") and hasattr(experiment, "finish"):  # Weights & Biases
+            experiment.finish()
+
+
+def _ms(value: float | None) -> str:
+    return "—" if value is None else f"{value:.0f} ms"
+
+
+def event_lines(metrics: Mapping[str, Any], split: str = "test") -> list[str]:
+    """One line each for the split's calibrated interval and its excess-force alarms (where reported)."""
+    lines = []
+    intervals = metrics.get("intervals") or {}
+    if split in intervals:
+        got = intervals[split]
+        width = got.get("mean_width")
+        lines.append(
+            f"{split} interval (nominal {intervals['coverage']:.0%}, {intervals['kind']}, calibrated on "
+            f"{intervals['n_calibration']} val frames): coverage {got['coverage']:.1%}, mean width "
+            f"{'∞' if width is None else format(width, '.2f')} N"
+        )
+    alarm = (metrics.get("alarm") or {}).get(split)
+    if alarm:
+        rate = alarm.get("false_alarms_per_min")
+        lines.append(
+            f"{split} alarms at {alarm['threshold_n']:g} N: {alarm['detected']}/{alarm['episodes']} episodes "
+            f"caught, {alarm['missed']} missed, {alarm['false_alarms']} false "
+            f"({'—' if rate is None else format(rate, '.2f')}/min); onset latency median "
+            f"{_ms(alarm['onset_latency_ms']['median'])}, p90 {_ms(alarm['onset_latency_ms']['p90'])}; with the "
+            f"{alarm['lookahead_frames']}-frame lookahead wait {_ms(alarm['decision_latency_ms']['median'])}"
+        )
+    return lines
+
+
+def print_summary(metrics: Mapping[str, Any], paths: Mapping[str, Path], console: Any = None) -> None:
+    """The results table (the model beside both baselines per evaluated split, with its MAE ratio to the
+    median baseline), then where each output is; ``console`` is a rich Console (default: stdout)."""
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title="force estimation (N)")
-    for col in ("model / baseline", "split", "MAE", "% of max", "Pearson r", "n"):
-        table.add_column(col)
-
-    def fmt(x: Any, spec: str) -> str:
-        return "—" if x is None else format(x, spec)
-
-    blocks = [("model", metrics)] + [(f"baseline: {k}", v) for k, v in metrics.get("baselines", {}).items()]
-    for label, block in blocks:
-        for split in ("val", "test", "all"):
-            if split in block:
-                m = block[split]
-                table.add_row(
-                    label,
-                    split,
-                    fmt(m["mae"], ".3f"),
-                    fmt(m["percent_of_max"], ".2f"),
-                    fmt(m["pearson_r"], ".3f"),
-                    str(m["n"]),
-                )
-    console = Console()
+    title = "force estimation (N): the model beside the vision-free baselines"
+    table = Table(title=title, caption=_RATIO_NOTE)
+    for key in _PRINTED:
+        table.add_column(_SHOWN[key][0], justify="left" if key in ("split", "predictor") else "right")
+    last = None
+    for row in results_rows(metrics):
+        if last is not None and row["split"] != last:
+            table.add_section()
+        table.add_row(*_cells(row, _PRINTED))
+        last = row["split"]
+    console = console or Console()
     console.print(table)
+    for line in event_lines(metrics):
+        console.print(line, soft_wrap=True, highlight=False)
     for name, path in paths.items():
         console.print(f"{name}: {path}", soft_wrap=True, highlight=False)

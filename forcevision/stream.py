@@ -5,7 +5,8 @@ as the head's window around it is complete: at once for a causal head (lookahead
 later for a centred one. Every frame is encoded exactly once per encoder slot; a ring buffer keeps the raw
 features of the last ``receptive_field`` frames for the head. The command line replays a recording through
 it (at the recording's frame rate with ``realtime=true``), prints latency percentiles and the frame rate,
-and writes ``stream.csv`` (frame, force, latency_ms) to its run folder. A Hydra app on ``conf/stream.yaml``.
+and writes ``stream.csv`` (frame, force, latency_ms; lower, upper where the checkpoint carries a calibrated
+interval) to its run folder. A Hydra app on ``conf/stream.yaml``.
 """
 
 from __future__ import annotations
@@ -55,6 +56,9 @@ class Prediction:
     force: float
     latency_ms: float
     timing: PushTiming
+    #: the checkpoint's calibrated interval (N) around ``force``, where it carries one (TorchBackend)
+    lower: float | None = None
+    upper: float | None = None
 
 
 class StreamingPredictor:
@@ -157,9 +161,12 @@ class StreamingPredictor:
             self._sync(features)
             encoded = time.perf_counter()
             self.pushed += 1
-            force = None
+            force, bounds = None, None
             if self.pushed >= self.receptive_field:
-                force = float(self.backend.head(self._window())[0])
+                window = self._window()
+                force = float(self.backend.head(window)[0])
+                interval = getattr(self.backend, "interval", None)
+                bounds = interval(window, force) if callable(interval) else None
         done = time.perf_counter()
         timing = PushTiming(
             frame=self.pushed - 1,
@@ -172,7 +179,10 @@ class StreamingPredictor:
         if force is None:
             return None
         index = self.pushed - 1 - self.lookahead
-        return Prediction(frame=index, force=force, latency_ms=timing.total_ms, timing=timing)
+        lower, upper = bounds if bounds is not None else (None, None)
+        return Prediction(
+            frame=index, force=force, latency_ms=timing.total_ms, timing=timing, lower=lower, upper=upper
+        )
 
 
 def recording_frame(recording: Recording, i: int) -> dict[str, Any]:
@@ -283,8 +293,17 @@ def run(cfg: DictConfig) -> int:
     elapsed = time.perf_counter() - start
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
-    writer.writerow(["frame", "force", "latency_ms"])
-    writer.writerows([p.frame, f"{p.force:.6g}", f"{p.latency_ms:.3f}"] for p in rows)
+    bounded = bool(rows) and rows[0].lower is not None  # the checkpoint carries a calibrated interval
+    writer.writerow(["frame", "force", "latency_ms", *(["lower", "upper"] if bounded else [])])
+    writer.writerows(
+        [
+            p.frame,
+            f"{p.force:.6g}",
+            f"{p.latency_ms:.3f}",
+            *([f"{p.lower:.6g}", f"{p.upper:.6g}"] if bounded else []),
+        ]
+        for p in rows
+    )
     path = atomic_write_text(f"{HydraConfig.get().runtime.output_dir}/stream.csv", text.getvalue())
     total = [tm.total_ms for tm in timings]
     print(

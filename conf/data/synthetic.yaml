@@ -26,6 +26,10 @@ points:
   n: 2048
   sampling: stride   # stride (reference) | random | farthest (farthest-point, from the first valid point)
   centring: reference  # reference (fixed constants) | per_frame (the paper's equations)
+# whole depth frames that jump away from their neighbours (another registration or exposure; 48 of the real
+# sample's 700): more than min_fraction of the pixels off the per-pixel median of window frames each side by
+# threshold_mm. Counted always (metrics.json: depth_glitches); action: keep | repair (nearest good frame's depth)
+depth_glitches: {action: keep, threshold_mm: 10.0, window: 15, min_fraction: 0.5}
 batch_size: 32
 clip_centres: 16     # train_mode=end_to_end: target frames per clip (a clip encodes centres + window - 1 frames once)
 num_workers: 0

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import logging
 import os
 from collections.abc import Sequence
 from dataclasses import asdict
@@ -22,10 +23,13 @@ from forcevision.data.datasets import FrameDataset
 from forcevision.data.deformation import REST_INPUTS, rest_fingerprint
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Recording
+from forcevision.data.sharding import Shard, exchange
 from forcevision.models.estimator import ForceEstimator
 from forcevision.outputs import disk_full_names, sibling_tempfile
+from forcevision.progress import progress_bar
 
 PRECISIONS = ("32", "bf16")
+log = logging.getLogger(__name__)
 
 
 def canonical_precision(precision: object) -> str:
@@ -57,7 +61,8 @@ def _hash_arrays(h: hashlib._Hash, *arrays: np.ndarray) -> None:
     for arr in arrays:
         a = np.ascontiguousarray(arr)
         h.update(str((a.dtype.str, a.shape)).encode())
-        h.update(memoryview(a).cast("B"))
+        if a.size:  # an RGB-only recording's depth is [T, 0, 0]: a zero-size view cannot be cast
+            h.update(memoryview(a).cast("B"))
 
 
 def recording_fingerprint(recording: Recording) -> str:
@@ -70,6 +75,12 @@ def recording_fingerprint(recording: Recording) -> str:
                 len(recording),
                 recording.depth_scale,
                 list(asdict(recording.intrinsics).values()),
+                # repaired depth glitches (data/quality.py): frames the sampled hash below may not see
+                *(
+                    [f"depth_glitches_repaired:{recording.meta['depth_glitches_repaired']}"]
+                    if recording.meta.get("depth_glitches_repaired")
+                    else []
+                ),
             ]
         ).encode()
     )
@@ -178,21 +189,16 @@ def _encode(
         if canonical_precision(precision) == "bf16"
         else contextlib.nullcontext()
     )
-    iterator = loader
-    if progress:
-        from rich.progress import track
-
-        iterator = track(
-            loader, description=f"{label}: encoding {len(dataset)} frames once each", transient=True
-        )
-    for batch in iterator:
-        recs = batch["recording"].numpy()
-        fr = batch["frame"].numpy()
-        with autocast:
-            feats = encoder(batch[encoder.input_key].to(dev)).float().cpu().numpy()
-        for r in np.unique(recs):
-            sel = recs == r
-            into[int(r)][fr[sel]] = feats[sel]
+    with progress_bar(len(dataset), f"{label}: encoding frames", enabled=progress) as bar:
+        for batch in loader:
+            recs = batch["recording"].numpy()
+            fr = batch["frame"].numpy()
+            with autocast:
+                feats = encoder(batch[encoder.input_key].to(dev)).float().cpu().numpy()
+            for r in np.unique(recs):
+                sel = recs == r
+                into[int(r)][fr[sel]] = feats[sel]
+            bar(len(recs))
 
 
 def extract_features(
@@ -206,12 +212,15 @@ def extract_features(
     num_workers: int = 0,
     progress: bool = True,
     cache: FeatureCache | None = None,
+    shard: Shard | None = None,
 ) -> list[dict[str, np.ndarray]]:
     """Features of the given frames for every encoder slot, as ``[T, D]`` float32 arrays per recording.
 
     Each frame is encoded at most once; with a ``cache``, frames already on disk are not encoded at
     all. Frames not asked for stay NaN, so an indexing mistake cannot silently read another frame's
     features. Encoders run in eval mode under ``torch.no_grad``; ``precision="bf16"`` uses autocast.
+    With a ``shard`` of several ranks and a ``cache`` shared by them, this rank encodes only its share of
+    the missing frames and reads the others' from the cache (forcevision/data/sharding.py).
     """
     dev = resolve_device(device)
     out: list[dict[str, np.ndarray]] = [{} for _ in recordings]
@@ -229,13 +238,24 @@ def extract_features(
                 cached if cached is not None else np.full((len(recordings[rec]), dim), np.nan, np.float32)
             )
         missing = {rec: idx[np.isnan(full[rec][idx, 0])] for rec, idx in frames.items()}
+        sharing = shard is not None and shard.world > 1 and cache is not None
+        todo = {rec: shard.share(idx) for rec, idx in missing.items()} if sharing else missing
+        if sharing and any(len(idx) for idx in missing.values()):
+            log.info(
+                "feature cache [%s]: rank %d of %d encodes %d of %d missing frames",
+                slot,
+                shard.rank,
+                shard.world,
+                sum(len(i) for i in todo.values()),
+                sum(len(i) for i in missing.values()),
+            )
         was_training, was_device = enc.training, next(enc.parameters(), torch.empty(0)).device
         try:
             enc.to(dev).eval()
             _encode(
                 enc,
                 recordings,
-                missing,
+                todo,
                 points,
                 full,
                 dev,
@@ -247,8 +267,11 @@ def extract_features(
             )
         finally:
             enc.to(was_device).train(was_training)
+        if sharing:  # the other ranks' shares, through the shared cache
+            complete = exchange(shard, {paths[rec]: (full[rec], missing[rec]) for rec in frames}, cache.save)
+            full = {rec: complete[paths[rec]] for rec in frames}
         for rec, idx in frames.items():
-            if cache is not None and len(missing[rec]):
+            if cache is not None and len(missing[rec]) and not sharing:
                 cache.save(paths[rec], full[rec])
             arr = np.full((len(recordings[rec]), dim), np.nan, np.float32)
             arr[idx] = full[rec][idx]

@@ -16,6 +16,7 @@ from forcevision.data.deformation import fit_rest_depths
 from forcevision.data.features import uses_rest_depth
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.loading import load_recordings
+from forcevision.data.quality import handle_depth_glitches
 from forcevision.data.recording import Recording
 from forcevision.data.splits import split_recordings
 from forcevision.data.windows import WindowSpec
@@ -23,6 +24,8 @@ from forcevision.lit.sampling import EpochShuffle, loader_generator
 from forcevision.numerics import apply_policy, check_on_nan, feature_faults, recording_faults
 
 SPLITS = ("train", "val", "test")
+#: batch keys computed from the depth stream (a depth glitch reaches them)
+DEPTH_KEYS = frozenset({"depth", "deformation", "indentation", "points"})
 #: keys of the data.split config node: four common to all methods, then the held-out-recording options
 SPLIT_KEYS = (
     "method",
@@ -93,14 +96,40 @@ class ForceDataModule(L.LightningDataModule):
         self.labelled = bool(labelled)
         #: non-finite frames found and the windows dropped for them (on_nan=skip), for metrics.json
         self.numerical_faults: dict[str, int] = {"skipped_frames": 0, "skipped_windows": 0}
+        #: depth frames found glitched per recording (data.depth_glitches), for metrics.json
+        self.depth_glitches: dict[str, int] = {}
 
     # -- set-up -------------------------------------------------------------------------------
     @property
     def recordings(self) -> list[Recording]:
         """The recordings (loaded on first use)."""
         if self._recordings is None:
-            self._recordings = load_recordings(self.cfg)
+            self._recordings = self._handle_depth_glitches(load_recordings(self.cfg))
         return self._recordings
+
+    def _handle_depth_glitches(self, recordings: list[Recording]) -> list[Recording]:
+        """``data.depth_glitches`` (forcevision/data/quality.py): count, and repair where asked, whole depth
+        frames that jump away from their neighbours; the counts go to metrics.json."""
+        opts = dict(self.cfg.get("depth_glitches") or {})
+        unknown = sorted(set(opts) - {"action", "threshold_mm", "window", "min_fraction"})
+        if unknown:
+            raise ValueError(
+                f"unknown key data.depth_glitches.{unknown[0]}; valid keys: action, threshold_mm, window, min_fraction"
+            )
+        if not opts or not set(self.keys) & DEPTH_KEYS:
+            return recordings
+        out = []
+        for rec in recordings:
+            rec, count = handle_depth_glitches(
+                rec,
+                str(opts.get("action", "keep")),
+                float(opts.get("threshold_mm", 10.0)),
+                int(opts.get("window", 15)),
+                float(opts.get("min_fraction", 0.5)),
+            )
+            self.depth_glitches[rec.name] = count
+            out.append(rec)
+        return out
 
     def setup(self, stage: str | None = None) -> None:
         """Split target frames (idempotent); every data.split key is passed on, unknown ones are errors."""
@@ -130,6 +159,24 @@ class ForceDataModule(L.LightningDataModule):
         )
         self._drop_nonfinite_inputs()
         self._fit_rest_depths()
+
+    def keep_first_targets(self, n: int) -> None:
+        """Keep only each split's first ``n`` target frames (dataset order), for a quick check
+        (``trainer.fast_dev_run``): its few batches then read, and staged mode encodes, only their windows."""
+        self.setup()
+        if n < 1:
+            raise ValueError(f"keep_first_targets: n must be >= 1, got {n}")
+        kept: dict[str, list[tuple[int, np.ndarray]]] = {}
+        for split, pairs in self.splits.items():
+            left, out = n, []
+            for rec, idx in pairs:
+                if left <= 0:
+                    break
+                if len(idx):
+                    out.append((rec, idx[:left]))
+                    left -= len(idx[:left])
+            kept[split] = out
+        self.splits = kept
 
     @property
     def margin(self) -> int:
@@ -247,15 +294,25 @@ class ForceDataModule(L.LightningDataModule):
             features=self.features,
         )
 
-    def loader(self, split: str, shuffle: bool = False) -> DataLoader:
-        """A DataLoader over one split; shuffled in an order that depends on (seed, epoch) only."""
+    def loader(self, split: str, shuffle: bool = False, share: tuple[int, int] | None = None) -> DataLoader:
+        """A DataLoader over one split; shuffled in an order that depends on (seed, epoch) only. ``share``
+        ``(rank, world)``: this rank's share under DDP (forcevision/lit/ddp.py): of the one-process order
+        when shuffled, else each window on one rank only."""
         workers = 0 if self.features is not None else self.num_workers
         dataset = self.dataset(split)
         clips = isinstance(dataset, ClipDataset)
+        sampler = EpochShuffle(len(dataset), self.seed) if shuffle else None
+        if share is not None and share[1] > 1:
+            from forcevision.lit.ddp import EpochShuffleShare, unrepeated_share
+
+            if shuffle:
+                sampler = EpochShuffleShare(len(dataset), self.seed, *share)
+            elif len(dataset) >= share[1]:  # else Lightning's padded sampler: no rank may be left without one
+                sampler = unrepeated_share(len(dataset), *share)
         return DataLoader(
             dataset,
             batch_size=max(1, self.batch_size // (self.clip_centres or 1)) if clips else self.batch_size,
-            sampler=EpochShuffle(len(dataset), self.seed) if shuffle else None,
+            sampler=sampler,
             generator=loader_generator(self.seed),
             num_workers=workers,
             persistent_workers=workers > 0,
@@ -263,11 +320,18 @@ class ForceDataModule(L.LightningDataModule):
             collate_fn=collate_clips if clips else collate_windows,
         )
 
+    def _rank_share(self) -> tuple[int, int] | None:
+        """(rank, world) of the trainer fitting this module across processes, else None."""
+        trainer = self.trainer
+        if trainer is None or trainer.world_size <= 1:
+            return None
+        return trainer.global_rank, trainer.world_size
+
     def train_dataloader(self) -> DataLoader:
-        return self.loader("train", shuffle=True)
+        return self.loader("train", shuffle=True, share=self._rank_share())
 
     def val_dataloader(self) -> DataLoader:
-        return self.loader("val")
+        return self.loader("val", share=self._rank_share())
 
     @property
     def eval_splits(self) -> tuple[str, ...]:

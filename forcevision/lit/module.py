@@ -13,6 +13,7 @@ from typing import Any
 import lightning as L
 import torch
 from torch import Tensor, nn
+from torchmetrics import MeanMetric
 
 from forcevision.metrics import ForceMetrics, inverse_bin_weights, summarise
 from forcevision.models.estimator import ForceEstimator
@@ -40,6 +41,12 @@ PROVENANCE_DEFAULTS: dict[str, Any] = {
     "extract_precision": "32",
 }
 PROVENANCE_KEYS = tuple(PROVENANCE_DEFAULTS)
+
+
+def bounded_log_scale(raw: Tensor, bound: float = 7.0) -> Tensor:
+    """log σ (normalised units) from a head's raw output, smoothly within ±``bound``: a hard clamp would stop
+    the gradient, and a scale head pushed past it by early large residuals would never come back."""
+    return bound * torch.tanh(raw / bound)
 
 
 def sample_weights(
@@ -151,6 +158,9 @@ class ForceLitModule(L.LightningModule):
         self.loss_weight_scale = scale
         self.on_nan = check_on_nan(on_nan)
         self.skipped_steps = 0  # training steps skipped for a non-finite loss (on_nan=skip)
+        #: the split-conformal interval calibration (forcevision/intervals.py), fitted on val after training
+        #: and saved with the checkpoint, so predict and stream give the same intervals
+        self.calibration: dict[str, Any] | None = None
         self.register_buffer(
             "bin_weights", torch.tensor(bin_weights or [], dtype=torch.float32), persistent=False
         )
@@ -158,6 +168,7 @@ class ForceLitModule(L.LightningModule):
         self.register_buffer("target_std", torch.tensor(max(float(stats.std), 1e-6)))
         self.train_metrics = ForceMetrics(max_abs_force=stats.max_abs_force, bin_width=stats.bin_width)
         self.val_metrics = ForceMetrics(max_abs_force=stats.max_abs_force, bin_width=stats.bin_width)
+        self.train_loss, self.val_loss = MeanMetric(), MeanMetric()  # epoch means, weighted by batch size
         self.eval_splits: tuple[str, ...] = EVAL_SPLITS
         self.eval_metrics = nn.ModuleDict()
         self.eval_results: dict[str, dict[str, Any]] = {}
@@ -180,10 +191,18 @@ class ForceLitModule(L.LightningModule):
                 "t": batch["t"][valid],
                 "recording": batch["recording"][:, None].expand_as(valid)[valid],
             }
+            if self.estimator.uncertainty != "none":
+                raise ValueError(
+                    f"model.uncertainty={self.estimator.uncertainty} needs window batches (train_mode=staged); "
+                    "end_to_end clips give the force only"
+                )
             return pred, info
-        return self.estimator(batch), {
-            k: batch[k] for k in ("force", "frame", "t", "recording") if k in batch
-        }
+        info = {k: batch[k] for k in ("force", "frame", "t", "recording") if k in batch}
+        if self.estimator.uncertainty == "none":
+            return self.estimator(batch), info
+        outputs = self.estimator.outputs(batch)
+        info["uncertainty"] = {k: v for k, v in outputs.items() if k != "force"}
+        return outputs["force"], info
 
     def forward(self, batch: Mapping[str, Any]) -> Tensor:
         """Force in newtons for each window in the batch (for each real centre of clip batches)."""
@@ -216,7 +235,52 @@ class ForceLitModule(L.LightningModule):
         else:
             data_loss = self.loss_fn(pred_n, target_n)
         loss = data_loss + 1e-3 * self.estimator.extra_loss()
+        if "uncertainty" in info:
+            loss = loss + self._uncertainty_loss(pred_n.detach(), target_n, info["uncertainty"])
         return loss, pred_n * self.target_std + self.target_mean, info
+
+    def _uncertainty_loss(self, pred_n: Tensor, target_n: Tensor, extra: Mapping[str, Tensor]) -> Tensor:
+        """Gaussian NLL of the target around the (detached) force output with the predicted log σ, or the
+        pinball loss of the two quantile outputs; normalised units. The force head's training is unchanged."""
+        if self.estimator.uncertainty == "gaussian":
+            log_scale = bounded_log_scale(extra["log_scale"].reshape(target_n.shape))
+            z = (target_n - pred_n.reshape(target_n.shape)) * torch.exp(-log_scale)
+            return (log_scale + 0.5 * z * z).mean()
+        total = target_n.new_zeros(())
+        for key, level in zip(("lower", "upper"), self.estimator.quantiles, strict=True):
+            diff = target_n - extra[key].reshape(target_n.shape)
+            total = total + torch.maximum(level * diff, (level - 1.0) * diff).mean()
+        return total
+
+    def interval(
+        self, force: Tensor, extra: Mapping[str, Tensor] | None = None
+    ) -> tuple[Tensor, Tensor] | None:
+        """The calibrated interval (N) around ``force`` (N), given the uncertainty outputs in normalised units
+        as the estimator gives them; None when the checkpoint carries no calibration."""
+        if not self.calibration:
+            return None
+        from forcevision.intervals import Conformal
+
+        newtons = (
+            {k: v.float().cpu().numpy() for k, v in self.uncertainty_in_newtons(extra).items()}
+            if extra
+            else {}
+        )
+        lower, upper = Conformal.from_dict(self.calibration).interval(
+            force.float().cpu().numpy(),
+            scale=newtons.get("scale"),
+            lower=newtons.get("lower_raw"),
+            upper=newtons.get("upper_raw"),
+        )
+        return torch.as_tensor(lower, dtype=torch.float32), torch.as_tensor(upper, dtype=torch.float32)
+
+    def uncertainty_in_newtons(self, extra: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """The uncertainty outputs in newtons: ``scale`` (σ) or ``lower_raw``/``upper_raw`` (before calibration)."""
+        if "log_scale" in extra:
+            return {"scale": torch.exp(bounded_log_scale(extra["log_scale"].float())) * self.target_std}
+        lower = extra["lower"].float() * self.target_std + self.target_mean
+        upper = extra["upper"].float() * self.target_std + self.target_mean
+        return {"lower_raw": torch.minimum(lower, upper), "upper_raw": torch.maximum(lower, upper)}
 
     # -- loops --------------------------------------------------------------------------------
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor | None:
@@ -227,7 +291,8 @@ class ForceLitModule(L.LightningModule):
                 return None  # Lightning skips backward and the optimiser step
             raise NumericalFaultError(self._loss_fault(loss, pred, info, batch_idx))
         self.train_metrics.update(pred.detach(), info["force"].float())
-        self.log("train/loss", loss, prog_bar=True, batch_size=len(pred), on_step=False, on_epoch=True)
+        self.train_loss.update(loss.detach(), len(pred))
+        self.log("train/loss", self.train_loss, prog_bar=True, on_step=False, on_epoch=True)
         return loss
 
     def _loss_fault(self, loss: Tensor, pred: Tensor, info: Mapping[str, Tensor], batch_idx: int) -> str:
@@ -248,22 +313,35 @@ class ForceLitModule(L.LightningModule):
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["numerical_faults"] = {"skipped_steps": int(self.skipped_steps)}  # a resumed run counts on
+        if self.calibration is not None:
+            checkpoint["calibration"] = dict(self.calibration)
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         self.skipped_steps = int((checkpoint.get("numerical_faults") or {}).get("skipped_steps", 0))
+        calibration = checkpoint.get("calibration")
+        self.calibration = dict(calibration) if calibration else None
+
+    # Across DDP ranks every logged value is a torchmetrics object (MAE; the loss as a mean weighted by batch
+    # size), which Lightning computes at the epoch's end, torchmetrics syncing its states over every rank's
+    # windows, and then resets. (Lightning's own sync_dist mean of a logged tensor averages the ranks' sample
+    # counts in an integer tensor: on gloo, counts 3 and 2 give 2, not 2.5, and a val/loss 5/4 too large.)
+    def on_train_epoch_start(self) -> None:
+        self.train_metrics.reset()
 
     def on_train_epoch_end(self) -> None:
-        self.log("train/mae", self.train_metrics["mae"].compute(), prog_bar=False)
-        self.train_metrics.reset()
+        self.log("train/mae", self.train_metrics["mae"], prog_bar=False)
+
+    def on_validation_epoch_start(self) -> None:
+        self.val_metrics.reset()
 
     def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
         loss, pred, info = self._normalised_loss(batch)
         self.val_metrics.update(pred, info["force"].float())
-        self.log("val/loss", loss, batch_size=len(pred), on_step=False, on_epoch=True)
+        self.val_loss.update(loss, len(pred))
+        self.log("val/loss", self.val_loss, on_step=False, on_epoch=True)
 
     def on_validation_epoch_end(self) -> None:
-        self.log("val/mae", self.val_metrics["mae"].compute(), prog_bar=True)
-        self.val_metrics.reset()
+        self.log("val/mae", self.val_metrics["mae"], prog_bar=True)
 
     def on_test_epoch_start(self) -> None:
         self.eval_predictions = {s: [] for s in self.eval_splits}
@@ -289,6 +367,14 @@ class ForceLitModule(L.LightningModule):
                 "t": info["t"].detach().cpu(),
                 "reference": info["force"].detach().float().cpu(),
                 "prediction": pred.detach().float().cpu(),
+                **(
+                    {
+                        k: v.detach().reshape(pred.shape).cpu()
+                        for k, v in self.uncertainty_in_newtons(info["uncertainty"]).items()
+                    }
+                    if "uncertainty" in info
+                    else {}
+                ),
             }
         )
 

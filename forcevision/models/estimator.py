@@ -48,8 +48,18 @@ def _seeded(seed: int | None, slot: str, build: Any) -> Any:
         return build()
 
 
+#: model.uncertainty: what a head gives besides the force, each from its own copy of the temporal head
+UNCERTAINTY_OUTPUTS = {"none": (), "gaussian": ("log_scale",), "quantile": ("lower", "upper")}
+
+
 class ForceEstimator(nn.Module):
-    """encoders → fusion → temporal head; predicts the (normalised) force of each window's target."""
+    """encoders → fusion → temporal head; predicts the (normalised) force of each window's target.
+
+    ``uncertainty`` (``model.uncertainty``): ``none``; ``gaussian`` (a second head of the same kind gives
+    log σ, trained with the Gaussian NLL around the force head's output); or ``quantile`` (two more heads
+    give the ``quantiles`` levels, trained with the pinball loss). Every registered head works, plugins'
+    too; the force head and its output stay as they are, so streaming and export are unchanged.
+    """
 
     def __init__(
         self,
@@ -57,8 +67,20 @@ class ForceEstimator(nn.Module):
         fusion: Mapping[str, Any],
         temporal: Mapping[str, Any],
         seed: int | None = None,
+        uncertainty: str = "none",
+        quantiles: tuple[float, float] | list[float] = (0.05, 0.95),
     ) -> None:
         super().__init__()
+        if uncertainty not in UNCERTAINTY_OUTPUTS:
+            raise ValueError(
+                f"model.uncertainty: unknown '{uncertainty}'; valid: {', '.join(UNCERTAINTY_OUTPUTS)}"
+            )
+        low, high = (float(q) for q in quantiles)
+        if not 0.0 < low < high < 1.0:
+            raise ValueError(
+                f"model.quantiles: expected two levels 0 < low < high < 1, got {list(quantiles)}"
+            )
+        self.uncertainty, self.quantiles = uncertainty, (low, high)
         if not encoders:
             raise ValueError("model.encoders: at least one encoder is needed")
         self.encoder_configs = {slot: dict(cfg) for slot, cfg in encoders.items()}
@@ -82,6 +104,18 @@ class ForceEstimator(nn.Module):
             temporal, config_key="model.temporal", in_dim=int(self.fusion.out_dim)
         )
         self.standardisers = nn.ModuleDict({slot: FeatureStandardiser(d) for slot, d in in_dims.items()})
+        self.uncertainty_heads = nn.ModuleDict(
+            {
+                name: _seeded(
+                    seed,
+                    f"temporal:{name}",
+                    lambda: TEMPORAL_HEADS.build(
+                        temporal, config_key="model.temporal", in_dim=int(self.fusion.out_dim)
+                    ),
+                )
+                for name in UNCERTAINTY_OUTPUTS[uncertainty]
+            }
+        )
 
     # -- what the data layer must deliver -----------------------------------------------------
     @property
@@ -135,6 +169,17 @@ class ForceEstimator(nn.Module):
         """Standardise, fuse and apply the temporal head: ``{slot: [B, T, D]} → [B]``."""
         normed = {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
         return self.temporal(self.fusion(normed))
+
+    def head_outputs(self, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """Like :meth:`head`, plus each uncertainty head's output: ``{"force": [B], "log_scale": [B], …}``
+        (normalised units), the fusion computed once."""
+        normed = {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
+        fused = self.fusion(normed)
+        return {"force": self.temporal(fused), **{k: h(fused) for k, h in self.uncertainty_heads.items()}}
+
+    def outputs(self, batch: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """Raw frames (or cached ``features``) → :meth:`head_outputs` per window."""
+        return self.head_outputs(batch["features"] if "features" in batch else self.encode(batch))
 
     def encode_real_frames(self, batch: Mapping[str, Tensor]) -> dict[str, Tensor]:
         """Encode clips ``[B, L, ...]``, passing only real frames (``batch["frame_valid"]``) through the encoders.
@@ -209,6 +254,19 @@ class ForceEstimator(nn.Module):
             return sequence(fused)
         windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2).reshape(b * (length - w + 1), w, d)
         return self.temporal(windows).reshape(b, length - w + 1)
+
+    def uncertainty_sequence(self, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """Raw features ``{slot: [B, L, D]}`` → each uncertainty head's normalised output for every target
+        ``[B, L − rf + 1]`` (columns as :meth:`forward_sequence`); {} for ``uncertainty=none``."""
+        if not self.uncertainty_heads:
+            return {}
+        fused = self.fusion(
+            {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
+        )
+        b, length, d = fused.shape
+        w = int(self.temporal.receptive_field)
+        windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2).reshape(b * (length - w + 1), w, d)
+        return {k: h(windows).reshape(b, length - w + 1) for k, h in self.uncertainty_heads.items()}
 
     def forward(self, batch: Mapping[str, Tensor]) -> Tensor:
         """Raw frames (or cached ``features``) → normalised force per window."""

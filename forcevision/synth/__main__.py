@@ -14,20 +14,19 @@ from omegaconf import DictConfig, OmegaConf
 
 from forcevision.data.store import write_store
 from forcevision.hydra_app import run_app
+from forcevision.progress import quiet_mode
 from forcevision.synth.generate import generate_recordings
 
 
 def run(cfg: DictConfig) -> int:
     """Hydra task: generate the recordings, write one store per recording under ``out``, report the rate."""
-    from rich.progress import Progress
-
     opts = OmegaConf.to_container(cfg, resolve=True)
     out = Path(str(opts.pop("out")))
+    quiet = opts.pop("quiet", None)
     total = int(opts["n_recordings"]) * int(opts["frames"])
     start = time.perf_counter()
-    with Progress(transient=True) as bar:
-        task = bar.add_task(f"synth {opts['preset']}", total=total)
-        recs = generate_recordings(**opts, progress=lambda k: bar.advance(task, k))
+    with quiet_mode(quiet):  # the bar: forcevision.progress (generate_recordings draws it)
+        recs = generate_recordings(**opts)
     elapsed = time.perf_counter() - start
     for rec in recs:
         print(write_store(rec, out / rec.name))

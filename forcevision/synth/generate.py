@@ -14,6 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 from forcevision.data.recording import Recording
+from forcevision.progress import progress_bar
 from forcevision.synth.physics import hertz_force, lateral_path, press_schedule, qlv_response, sensor_reading
 from forcevision.synth.presets import PRESETS, TOOLS, TissuePreset, Tool, get_preset
 from forcevision.synth.render import (
@@ -329,7 +330,8 @@ def generate_recordings(
     ``n_tools`` (1 or 2) instruments press at once; ``force_scale`` scales the force range (the modulus);
     ``noise`` False gives ideal sensors (no force/depth noise, no depth holes); ``rest_fraction`` is the share
     of frames at rest before the first press; ``elastic`` True switches relaxation off (a control: same scene,
-    same presses, no hysteresis). ``progress`` gets frame counts.
+    same presses, no hysteresis). ``progress`` gets frame counts; None → the shared bar of
+    :mod:`forcevision.progress` (drawn on a terminal only, never in quiet mode).
     """
     p = get_preset(preset, force_scale)
     if elastic:
@@ -340,24 +342,28 @@ def generate_recordings(
         raise ValueError(f"frames must be >= 8, got {frames}")
     if n_tools not in (1, 2):
         raise ValueError(f"n_tools must be 1 or 2, got {n_tools}")
-    return [
-        _make_recording(
-            p,
-            i,
-            view,
-            TOOLS[tool],
-            seed,
-            frames,
-            rgb_size,
-            depth_size,
-            n_tools,
-            noise,
-            force_scale,
-            rest_fraction,
-            progress,
-        )
-        for i, view, tool in recording_plan(n_recordings, views)
-    ]
+    plan = recording_plan(n_recordings, views)
+    with progress_bar(
+        len(plan) * frames, f"synth {preset}: rendering frames", enabled=progress is None
+    ) as bar:
+        return [
+            _make_recording(
+                p,
+                i,
+                view,
+                TOOLS[tool],
+                seed,
+                frames,
+                rgb_size,
+                depth_size,
+                n_tools,
+                noise,
+                force_scale,
+                rest_fraction,
+                bar if progress is None else progress,
+            )
+            for i, view, tool in plan
+        ]
 
 
 __all__ = ["Camera", "generate_recordings", "make_field", "recording_plan"]

@@ -35,7 +35,7 @@ def test_experiment_fast_dev_run(experiment, compose, tmp_path):
     assert written["pretrained"] == expected
     assert metrics["test"]["n"] == written["test"]["n"] > 0
     header = (out / "predictions.csv").read_text().splitlines()[0]
-    assert header == "split,recording,frame,t,reference,prediction"
+    assert header == "split,recording,frame,t,reference,prediction,lower,upper"  # the calibrated interval
     assert "name: " in (out / "config.yaml").read_text()
 
 

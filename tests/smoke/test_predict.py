@@ -105,7 +105,10 @@ def _eval_all(ckpt: Path, root: Path, out: Path) -> dict[int, float]:
 
 def _check_video_outputs(out: Path, frames: int, size: tuple[int, int], fps: float) -> list[dict[str, str]]:
     rows = _rows(out / "predictions.csv")
-    assert list(rows[0]) == ["frame", "time_s", "force_n"]  # no forces, no interval: no other column
+    # no forces: no reference column; the checkpoint's calibrated interval (intervals.coverage) as two columns
+    assert list(rows[0]) == ["frame", "time_s", "force_n", "lower_n", "upper_n"]
+    bounded = [r for r in rows if r["force_n"]]
+    assert all(float(r["lower_n"]) <= float(r["force_n"]) <= float(r["upper_n"]) for r in bounded)
     assert [int(r["frame"]) for r in rows] == list(range(frames))
     assert [float(r["time_s"]) for r in rows] == pytest.approx([i / fps for i in range(frames)], abs=1e-6)
     empty = [int(r["frame"]) for r in rows if r["force_n"] == ""]
@@ -150,7 +153,7 @@ def test_prediction_on_a_recording_equals_eval(rgb_ckpt, store, tmp_path):
     expected = _eval_all(rgb_ckpt, store, tmp_path / "eval")
     result = _predict([f"ckpt_path={rgb_ckpt}", f"source={store}", "overlay=false"], tmp_path / "predict")
     rows = _rows(tmp_path / "predict" / "predictions.csv")
-    assert list(rows[0]) == ["frame", "time_s", "force_n", "reference_n"]
+    assert list(rows[0]) == ["frame", "time_s", "force_n", "lower_n", "upper_n", "reference_n"]
     got = {int(r["frame"]): float(r["force_n"]) for r in rows if r["force_n"]}
     assert set(got) == set(expected) and len(got) == FAST_DATA["frames"] - 2 * HALF_WINDOW
     assert max(abs(got[f] - expected[f]) for f in got) <= 1e-5

@@ -1,4 +1,6 @@
 """End-to-end clips and staged windows predict the same forces for the same frozen weights."""
+# assemble() alone (no fit): trainer.fast_dev_run=false keeps the whole tiny splits, which fast_dev_run would cut
+# to the first batch (pipeline.quick_check_targets)
 
 from __future__ import annotations
 
@@ -29,7 +31,14 @@ def _predictions(module, loader) -> dict[tuple[int, int], float]:
 
 
 def test_staged_and_end_to_end_predict_the_same(compose):
-    cfg = compose(["experiment=rpctcn_liver", "debug=fast", "data.synthetic.n_recordings=2"])
+    cfg = compose(
+        [
+            "experiment=rpctcn_liver",
+            "debug=fast",
+            "trainer.fast_dev_run=false",
+            "data.synthetic.n_recordings=2",
+        ]
+    )
     parts = assemble(cfg)  # frozen encoders, features cached, standardisers set
     module, staged_dm = parts.module, parts.datamodule
     clips_dm = ForceDataModule(
@@ -52,7 +61,7 @@ def test_staged_and_end_to_end_predict_the_same(compose):
 
 
 def test_each_frame_of_a_clip_is_encoded_once(compose):
-    cfg = compose(["experiment=pc_tcn_liver", "debug=fast"])
+    cfg = compose(["experiment=pc_tcn_liver", "debug=fast", "trainer.fast_dev_run=false"])
     parts = assemble(cfg)
     module, dm = parts.module, parts.datamodule
     ds = ClipDataset(dm.recordings, dm.splits["train"], dm.spec, centres=8, keys=["points"], points=dm.points)
@@ -77,7 +86,14 @@ def test_each_frame_of_a_clip_is_encoded_once(compose):
 
 def test_padding_frames_never_enter_batchnorm_statistics(compose):
     """A batch of clips of unequal length updates BN running stats exactly as its real frames alone do."""
-    cfg = compose(["experiment=deformation_tcn_liver", "debug=fast", "data.synthetic.frames=96"])
+    cfg = compose(
+        [
+            "experiment=deformation_tcn_liver",
+            "debug=fast",
+            "trainer.fast_dev_run=false",
+            "data.synthetic.frames=96",
+        ]
+    )
     parts = assemble(cfg)
     module, dm = parts.module, parts.datamodule
     assert cfg.train_mode == "end_to_end"
@@ -120,7 +136,7 @@ def test_padding_frames_never_enter_batchnorm_statistics(compose):
 
 
 def test_end_to_end_standardisers_come_from_training_frames(compose):
-    cfg = compose(["experiment=deformation_tcn_liver", "debug=fast"])
+    cfg = compose(["experiment=deformation_tcn_liver", "debug=fast", "trainer.fast_dev_run=false"])
     module = assemble(cfg).module
     std = module.estimator.standardisers["deformation"]
     assert not torch.allclose(std.mean, torch.zeros_like(std.mean))  # not left at identity

@@ -87,7 +87,9 @@ def test_loggers_receive_only_force_plots_no_frames_or_videos():
         for n, line in enumerate(path.read_text().splitlines(), 1)
         for m in _MEDIA_CALLS.finditer(line)
     }
-    assert {s.split(": ", 1)[1] for s in sites} == {".add_figure(", ".log_image("}, sorted(sites)
+    assert {s.split(": ", 1)[1] for s in sites} == {".add_figure(", ".log_image(", ".log_table("}, sorted(
+        sites
+    )
     assert all(s.startswith("forcevision/reporting.py:") for s in sites), sorted(sites)
     text = (PACKAGE / "reporting.py").read_text()
     figures = text[text.index("def write_figures") : text.index("def write_outputs")]

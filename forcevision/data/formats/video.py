@@ -1,7 +1,8 @@
-"""Reader for an RGB video file plus depth/ PNGs, frames.csv, force.csv and camera.json."""
+"""Reader for an RGB video file plus depth/ PNGs, frames.csv, force.csv and camera.json; video decoding helpers."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -57,6 +58,33 @@ def count_frames(path: Path) -> int:
     finally:
         cap.release()
     return n
+
+
+def container_fps(path: Path) -> float | None:
+    """The frame rate the container declares (None when it declares none usable)."""
+    cap = cv2.VideoCapture(str(path))
+    try:
+        rate = float(cap.get(cv2.CAP_PROP_FPS)) if cap.isOpened() else 0.0
+    finally:
+        cap.release()
+    return rate if math.isfinite(rate) and 0 < rate <= 1000 else None
+
+
+def frame_times_ms(path: Path) -> np.ndarray:
+    """Each decodable frame's presentation time in ms (``CAP_PROP_POS_MSEC`` after each grab), float64 [N].
+
+    Decodes every frame (container frame counts can be wrong); the caller checks that the times increase.
+    """
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise VideoFormatError(f"cannot open video {path}")
+    times: list[float] = []
+    try:
+        while cap.grab():
+            times.append(float(cap.get(cv2.CAP_PROP_POS_MSEC)))
+    finally:
+        cap.release()
+    return np.asarray(times, dtype=np.float64)
 
 
 def read_video(path: Path, keep: list[int], progress: Progress | None = None) -> np.ndarray:

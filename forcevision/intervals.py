@@ -1,0 +1,163 @@
+"""Prediction intervals: split-conformal calibration that wraps any head, and how well intervals cover.
+
+A point estimate says nothing about how far off it may be. Split-conformal calibration (Vovk et al.;
+Lei et al. 2018) turns held-out residuals into an interval with a finite-sample coverage guarantee for
+exchangeable data: with n calibration scores s_i and miscoverage alpha, the half-width is the
+ceil((n + 1)(1 - alpha)) / n empirical quantile of the scores. It wraps any head:
+
+- ``absolute``: s = |y - ŷ|, interval ŷ ± q (any point head);
+- ``scaled``: s = |y - ŷ| / σ̂ with a head's predicted scale σ̂ (a Gaussian head), interval ŷ ± q σ̂;
+- ``quantile``: s = max(lo - y, y - hi) for a head's quantiles (conformalised quantile regression,
+  Romano et al. 2019), interval [lo - q, hi + q].
+
+The calibration set is the validation split, never test. Frames of a video are not exchangeable (a
+blocked split moves in time), so the guarantee is approximate there; the coverage actually reached on
+the test split is what we report.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, MutableMapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["KINDS", "Conformal", "calibrate_rows", "conformal_quantile", "interval_metrics"]
+
+KINDS = ("absolute", "scaled", "quantile")
+
+
+def conformal_quantile(scores: np.ndarray, alpha: float) -> float:
+    """The split-conformal threshold: the ceil((n+1)(1-alpha))-th smallest score (inf if n is too small)."""
+    scores = np.sort(np.asarray(scores, dtype=np.float64).ravel())
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"intervals.alpha must be in (0, 1), got {alpha}")
+    if not np.all(np.isfinite(scores)):
+        raise ValueError("conformal_quantile: the calibration scores hold NaN or Inf")
+    n = len(scores)
+    rank = math.ceil((n + 1) * (1.0 - alpha))
+    return float("inf") if rank > n or n == 0 else float(scores[rank - 1])
+
+
+@dataclass(frozen=True)
+class Conformal:
+    """A fitted split-conformal calibration: ``kind``, the nominal ``coverage`` and the threshold ``q``."""
+
+    kind: str
+    coverage: float
+    q: float
+    n_calibration: int
+
+    @classmethod
+    def fit(
+        cls,
+        reference: np.ndarray,
+        prediction: np.ndarray,
+        coverage: float = 0.9,
+        scale: np.ndarray | None = None,
+        lower: np.ndarray | None = None,
+        upper: np.ndarray | None = None,
+    ) -> Conformal:
+        """Calibrate on held-out frames; the kind follows from what the head gives (scale, quantiles, or neither)."""
+        y, yhat = np.asarray(reference, np.float64), np.asarray(prediction, np.float64)
+        if y.shape != yhat.shape:
+            raise ValueError(f"Conformal.fit: reference {y.shape} and prediction {yhat.shape} differ")
+        if lower is not None and upper is not None:
+            kind, scores = "quantile", np.maximum(np.asarray(lower) - y, y - np.asarray(upper))
+        elif scale is not None:
+            kind, scores = "scaled", np.abs(y - yhat) / np.maximum(np.asarray(scale, np.float64), 1e-12)
+        else:
+            kind, scores = "absolute", np.abs(y - yhat)
+        q = conformal_quantile(scores, 1.0 - coverage)
+        return cls(kind=kind, coverage=float(coverage), q=q, n_calibration=int(len(y)))
+
+    def interval(
+        self,
+        prediction: np.ndarray,
+        scale: np.ndarray | None = None,
+        lower: np.ndarray | None = None,
+        upper: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds (N) around ``prediction``, from the same head outputs as at calibration."""
+        yhat = np.asarray(prediction, np.float64)
+        if self.kind == "quantile":
+            if lower is None or upper is None:
+                raise ValueError(
+                    "Conformal.interval: a quantile calibration needs the head's lower and upper"
+                )
+            return np.asarray(lower) - self.q, np.asarray(upper) + self.q
+        if self.kind == "scaled":
+            if scale is None:
+                raise ValueError("Conformal.interval: a scaled calibration needs the head's scale")
+            half = self.q * np.asarray(scale, np.float64)
+            return yhat - half, yhat + half
+        return yhat - self.q, yhat + self.q
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain values (for metrics.json and the checkpoint's hyper-parameters)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> Conformal:
+        """The inverse of :meth:`to_dict`; an unknown kind is an error naming it."""
+        if values.get("kind") not in KINDS:
+            raise ValueError(
+                f"intervals: unknown calibration kind {values.get('kind')!r}; valid: {', '.join(KINDS)}"
+            )
+        return cls(
+            str(values["kind"]), float(values["coverage"]), float(values["q"]), int(values["n_calibration"])
+        )
+
+
+def interval_metrics(reference: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> dict[str, float]:
+    """Empirical coverage (share of frames inside [lower, upper]) and the mean and median width (N)."""
+    y = np.asarray(reference, np.float64)
+    lo, hi = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
+    inside = (y >= lo) & (y <= hi)
+    width = hi - lo
+    return {
+        "coverage": float(inside.mean()) if len(y) else float("nan"),
+        "mean_width": float(width.mean()) if len(y) else float("nan"),
+        "median_width": float(np.median(width)) if len(y) else float("nan"),
+        "n": int(len(y)),
+    }
+
+
+def calibrate_rows(
+    rows: Sequence[MutableMapping[str, Any]], coverage: float, calibration_split: str = "val"
+) -> tuple[Conformal | None, dict[str, dict[str, float]]]:
+    """Calibrate on the ``calibration_split`` rows of prediction rows (split, reference, prediction and,
+    where the head gives them, scale or lower/upper); write ``lower``/``upper`` into every row; return the
+    calibration and each split's coverage and width (None and {} when there is nothing to calibrate on)."""
+
+    def column(split_rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray | None:
+        if not split_rows or key not in split_rows[0]:
+            return None
+        return np.array([float(r[key]) for r in split_rows])
+
+    calib = [r for r in rows if r["split"] == calibration_split]
+    if len(calib) == 0:
+        return None, {}
+    fitted = Conformal.fit(
+        column(calib, "reference"),
+        column(calib, "prediction"),
+        coverage,
+        scale=column(calib, "scale"),
+        lower=column(calib, "lower_raw"),
+        upper=column(calib, "upper_raw"),
+    )
+    report: dict[str, dict[str, float]] = {}
+    for split in dict.fromkeys(r["split"] for r in rows):
+        split_rows = [r for r in rows if r["split"] == split]
+        lo, hi = fitted.interval(
+            column(split_rows, "prediction"),
+            scale=column(split_rows, "scale"),
+            lower=column(split_rows, "lower_raw"),
+            upper=column(split_rows, "upper_raw"),
+        )
+        for row, a, b in zip(split_rows, lo, hi, strict=True):
+            row["lower"], row["upper"] = f"{a:.6f}", f"{b:.6f}"
+        report[split] = interval_metrics(column(split_rows, "reference"), lo, hi)
+    return fitted, report

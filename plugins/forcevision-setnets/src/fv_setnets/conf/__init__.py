@@ -1,0 +1,1 @@
+"""forcevision-setnets' Hydra configs (a package, so that ``pkg://fv_setnets.conf`` resolves)."""

@@ -1,0 +1,73 @@
+"""Split-conformal intervals (issue 14): the finite-sample rule, coverage on exchangeable data, each kind."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from forcevision.intervals import Conformal, conformal_quantile, interval_metrics
+from tests.conftest import fuzz
+
+
+def test_conformal_quantile_is_the_ceil_rank_score():
+    scores = np.arange(1.0, 20.0)  # n = 19: rank ceil(20 * 0.9) = 18
+    assert conformal_quantile(scores, 0.1) == 18.0
+    assert conformal_quantile(np.arange(5.0), 0.1) == float("inf")  # too few scores for 90 %
+    with pytest.raises(ValueError, match="alpha"):
+        conformal_quantile(scores, 1.5)
+    with pytest.raises(ValueError, match="NaN"):
+        conformal_quantile(np.array([1.0, np.nan]), 0.1)
+
+
+@pytest.mark.parametrize("kind", ["absolute", "scaled", "quantile"])
+def test_exchangeable_data_reach_the_nominal_coverage(kind):
+    """Over many random calibration/test draws the mean coverage is within 1 % of 90 % (the guarantee:
+    at least 90 %, at most 90 % + 1/(n+1) on average)."""
+    rng = np.random.default_rng(0)
+    covered = []
+    for _ in range(200):
+        x = rng.uniform(0, 1, 1000)
+        sigma = 0.5 + 2 * x  # heteroscedastic noise
+        y = 10 * x + rng.normal(0, sigma)
+        yhat = 10 * x
+        heads = {
+            "absolute": {},
+            "scaled": {"scale": sigma},
+            "quantile": {"lower": yhat - sigma, "upper": yhat + sigma},
+        }[kind]
+        cal = {k: v[:500] for k, v in heads.items()}
+        test = {k: v[500:] for k, v in heads.items()}
+        fitted = Conformal.fit(y[:500], yhat[:500], 0.9, **cal)
+        assert fitted.kind == kind
+        lo, hi = fitted.interval(yhat[500:], **test)
+        covered.append(interval_metrics(y[500:], lo, hi)["coverage"])
+    assert 0.895 <= float(np.mean(covered)) <= 0.905
+
+
+def test_scaled_intervals_are_narrower_where_the_head_is_sure():
+    rng = np.random.default_rng(1)
+    sigma = np.where(np.arange(2000) % 2 == 0, 0.2, 4.0)
+    y = rng.normal(0, sigma)
+    fitted = Conformal.fit(y[:1000], np.zeros(1000), 0.9, scale=sigma[:1000])
+    lo, hi = fitted.interval(np.zeros(1000), scale=sigma[1000:])
+    assert (hi - lo)[0] < (hi - lo)[1] / 10
+
+
+def test_round_trip_and_missing_head_outputs_are_errors():
+    fitted = Conformal.fit(np.ones(50), np.zeros(50), 0.9, scale=np.ones(50))
+    assert Conformal.from_dict(fitted.to_dict()) == fitted
+    with pytest.raises(ValueError, match="needs the head's scale"):
+        fitted.interval(np.zeros(3))
+    with pytest.raises(ValueError, match="unknown calibration kind"):
+        Conformal.from_dict({**fitted.to_dict(), "kind": "magic"})
+
+
+@fuzz(50)
+@given(st.lists(st.floats(-100, 100), min_size=10, max_size=200), st.floats(0.05, 0.5))
+def test_calibration_set_itself_is_covered_at_least_nominally(values, alpha):
+    y = np.array(values)
+    fitted = Conformal.fit(y, np.zeros_like(y), 1 - alpha)
+    lo, hi = fitted.interval(np.zeros_like(y))
+    assert interval_metrics(y, lo, hi)["coverage"] >= 1 - alpha - 1e-12

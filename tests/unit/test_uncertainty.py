@@ -1,0 +1,109 @@
+"""Uncertainty heads, calibrated intervals in a run's outputs and checkpoint, alarms and breakdowns (issue 14)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+import torch
+
+from forcevision import pipeline
+from forcevision.eval import load_checkpoint
+from forcevision.models.estimator import ForceEstimator
+
+
+def test_uncertainty_heads_are_copies_of_the_head_and_leave_the_force_alone():
+    enc, fus, head = {"s": {"name": "state"}}, {"name": "concat"}, {"name": "tcn"}
+    plain = ForceEstimator(enc, fus, head, seed=0)
+    gauss = ForceEstimator(enc, fus, head, seed=0, uncertainty="gaussian")
+    quant = ForceEstimator(enc, fus, head, seed=0, uncertainty="quantile", quantiles=[0.1, 0.9])
+    assert list(gauss.uncertainty_heads) == ["log_scale"] and list(quant.uncertainty_heads) == [
+        "lower",
+        "upper",
+    ]
+    assert type(gauss.uncertainty_heads["log_scale"]) is type(gauss.temporal)
+    features = {"s": torch.randn(3, 15, plain.out_dims["s"])}
+    for est in (gauss, quant):
+        est.load_state_dict(plain.state_dict(), strict=False)
+        est.eval()
+        out = est.head_outputs(features)
+        torch.testing.assert_close(out["force"], plain.eval().head(features))
+        assert all(v.shape == (3,) for v in out.values())
+    with pytest.raises(ValueError, match="model.uncertainty"):
+        ForceEstimator(enc, fus, head, uncertainty="bayes")
+    with pytest.raises(ValueError, match="model.quantiles"):
+        ForceEstimator(enc, fus, head, uncertainty="quantile", quantiles=[0.9, 0.1])
+
+
+@pytest.mark.parametrize(
+    ("uncertainty", "kind", "extra"), [("none", "absolute", []), ("gaussian", "scaled", ["scale"])]
+)
+def test_a_run_calibrates_on_val_writes_intervals_and_keeps_them_in_the_checkpoint(
+    compose, uncertainty, kind, extra
+):
+    cfg = compose(
+        [
+            "experiment=state_tcn_liver",
+            "debug=fast",
+            "trainer.fast_dev_run=false",
+            "trainer.max_epochs=2",
+            "data.synthetic.frames=240",
+            f"model.uncertainty={uncertainty}",
+        ]
+    )
+    metrics = pipeline.run(cfg)
+    out = pipeline.run_output_dir(cfg)
+    intervals = metrics["intervals"]
+    assert intervals["kind"] == kind and intervals["coverage"] == 0.9
+    assert intervals["n_calibration"] == metrics["val"]["n"]
+    assert intervals["val"]["coverage"] >= 0.9  # conformal: at least nominal on its own calibration set
+    with open(out / "predictions.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[-2 - len(extra) :] == ["lower", "upper", *extra]
+    if extra:  # the head's σ follows the frame (a scale head stuck at its bound would give one value)
+        assert len({r["scale"] for r in rows}) > len(rows) // 2
+    inside = [
+        float(r["lower"]) <= float(r["reference"]) <= float(r["upper"]) for r in rows if r["split"] == "test"
+    ]
+    assert sum(inside) / len(inside) == pytest.approx(intervals["test"]["coverage"])
+    assert json.loads((out / "metrics.json").read_text())["intervals"]["kind"] == kind
+    module = load_checkpoint(out / "checkpoints" / "best.ckpt")
+    assert module.calibration == {k: intervals[k] for k in ("kind", "coverage", "q", "n_calibration")}
+    assert set(metrics["alarm"]) == {"val", "test"} and metrics["alarm"]["test"]["lookahead_frames"] == 7
+    phases = metrics["breakdown"]["test"]["phase"]
+    assert sum(v["n"] for v in phases.values()) == metrics["test"]["n"]
+    assert (out / "figures" / "alarms.png").is_file()
+
+
+def test_stream_and_predict_give_the_checkpoints_interval(compose, tmp_path):
+    """The calibration saved in the checkpoint reaches the streaming predictor and forcevision.predict."""
+    from forcevision.inference import TorchBackend
+    from forcevision.predict import window_predictions
+    from forcevision.stream import StreamingPredictor, recording_frame
+
+    cfg = compose(
+        [
+            "experiment=state_tcn_liver",
+            "debug=fast",
+            "trainer.fast_dev_run=false",
+            "trainer.max_epochs=1",
+            "data.synthetic.frames=200",
+            "model.uncertainty=gaussian",
+        ]
+    )
+    pipeline.run(cfg)
+    module = load_checkpoint(pipeline.run_output_dir(cfg) / "checkpoints" / "best.ckpt")
+    assert module.calibration["kind"] == "scaled"
+    parts = pipeline.assemble(cfg)
+    rec = parts.datamodule.recordings[0]
+    stream = StreamingPredictor(TorchBackend(module))
+    outputs = [p for i in range(40) if (p := stream.push(recording_frame(rec, i))) is not None]
+    assert outputs and all(p.lower < p.force < p.upper for p in outputs)
+    widths = {round(p.upper - p.lower, 6) for p in outputs}
+    assert len(widths) > 1  # scaled by the head's σ, not a constant ± q
+    served = parts.datamodule
+    served.splits = {"all": [(0, served.splits["test"][0][1])]}
+    windows = window_predictions(module, served, torch.device("cpu"))
+    assert windows["lower"].shape == windows["force"].shape
+    assert (windows["lower"] < windows["force"]).all() and (windows["force"] < windows["upper"]).all()
