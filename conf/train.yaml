@@ -76,6 +76,8 @@ model:               # (the model group fills encoders, fusion, temporal)
 intervals:           # split-conformal prediction intervals, calibrated on the val split (forcevision/intervals.py)
   coverage: 0.9      # nominal share of frames inside; null → none. Wraps any head: ŷ ± q, or scaled by its σ
                      # (uncertainty=gaussian), or around its quantiles (uncertainty=quantile)
+  scale: magnitude   # a point head's interval: none (ŷ ± q) | magnitude (ŷ ± q (1 + |ŷ| / s0), s0 = the
+                     # training forces' std: errors grow with the force)
 
 alarm:               # excess-force alarms evaluated as events (forcevision/alarms.py; metrics.json: alarm)
   threshold: 20.0    # newtons on |F|, or a fraction of the training max as "0.3max"

@@ -6,6 +6,8 @@ exchangeable data: with n calibration scores s_i and miscoverage alpha, the half
 ceil((n + 1)(1 - alpha)) / n empirical quantile of the scores. It wraps any head:
 
 - ``absolute``: s = |y - ŷ|, interval ŷ ± q (any point head);
+- ``magnitude``: s = |y - ŷ| / (1 + |ŷ| / s0), interval ŷ ± q (1 + |ŷ| / s0) (any point head; errors grow
+  with the force, and a val block of large presses then no longer widens the interval at rest);
 - ``scaled``: s = |y - ŷ| / σ̂ with a head's predicted scale σ̂ (a Gaussian head), interval ŷ ± q σ̂;
 - ``quantile``: s = max(lo - y, y - hi) for a head's quantiles (conformalised quantile regression,
   Romano et al. 2019), interval [lo - q, hi + q].
@@ -26,7 +28,7 @@ import numpy as np
 
 __all__ = ["KINDS", "Conformal", "calibrate_rows", "conformal_quantile", "interval_metrics"]
 
-KINDS = ("absolute", "scaled", "quantile")
+KINDS = ("absolute", "magnitude", "scaled", "quantile")
 
 
 def conformal_quantile(scores: np.ndarray, alpha: float) -> float:
@@ -49,6 +51,8 @@ class Conformal:
     coverage: float
     q: float
     n_calibration: int
+    #: kind ``magnitude``: the force scale s0 (N) of the score |y − ŷ| / (1 + |ŷ| / s0)
+    magnitude_n: float | None = None
 
     @classmethod
     def fit(
@@ -59,8 +63,10 @@ class Conformal:
         scale: np.ndarray | None = None,
         lower: np.ndarray | None = None,
         upper: np.ndarray | None = None,
+        magnitude_n: float | None = None,
     ) -> Conformal:
-        """Calibrate on held-out frames; the kind follows from what the head gives (scale, quantiles, or neither)."""
+        """Calibrate on held-out frames; the kind follows from what the head gives (scale, quantiles, or
+        neither: then ``magnitude_n`` s0 > 0 widens the interval with the predicted force, 1 + |ŷ| / s0)."""
         y, yhat = np.asarray(reference, np.float64), np.asarray(prediction, np.float64)
         if y.shape != yhat.shape:
             raise ValueError(f"Conformal.fit: reference {y.shape} and prediction {yhat.shape} differ")
@@ -68,10 +74,20 @@ class Conformal:
             kind, scores = "quantile", np.maximum(np.asarray(lower) - y, y - np.asarray(upper))
         elif scale is not None:
             kind, scores = "scaled", np.abs(y - yhat) / np.maximum(np.asarray(scale, np.float64), 1e-12)
+        elif magnitude_n is not None:
+            if not magnitude_n > 0:
+                raise ValueError(f"intervals.magnitude_n must be a positive force (N), got {magnitude_n}")
+            kind, scores = "magnitude", np.abs(y - yhat) / (1.0 + np.abs(yhat) / magnitude_n)
         else:
             kind, scores = "absolute", np.abs(y - yhat)
         q = conformal_quantile(scores, 1.0 - coverage)
-        return cls(kind=kind, coverage=float(coverage), q=q, n_calibration=int(len(y)))
+        return cls(
+            kind=kind,
+            coverage=float(coverage),
+            q=q,
+            n_calibration=int(len(y)),
+            magnitude_n=None if kind != "magnitude" else float(magnitude_n),
+        )
 
     def interval(
         self,
@@ -93,6 +109,9 @@ class Conformal:
                 raise ValueError("Conformal.interval: a scaled calibration needs the head's scale")
             half = self.q * np.asarray(scale, np.float64)
             return yhat - half, yhat + half
+        if self.kind == "magnitude":
+            half = self.q * (1.0 + np.abs(yhat) / float(self.magnitude_n))
+            return yhat - half, yhat + half
         return yhat - self.q, yhat + self.q
 
     def to_dict(self) -> dict[str, Any]:
@@ -106,8 +125,13 @@ class Conformal:
             raise ValueError(
                 f"intervals: unknown calibration kind {values.get('kind')!r}; valid: {', '.join(KINDS)}"
             )
+        magnitude = values.get("magnitude_n")
         return cls(
-            str(values["kind"]), float(values["coverage"]), float(values["q"]), int(values["n_calibration"])
+            str(values["kind"]),
+            float(values["coverage"]),
+            float(values["q"]),
+            int(values["n_calibration"]),
+            None if magnitude is None else float(magnitude),
         )
 
 
@@ -126,7 +150,10 @@ def interval_metrics(reference: np.ndarray, lower: np.ndarray, upper: np.ndarray
 
 
 def calibrate_rows(
-    rows: Sequence[MutableMapping[str, Any]], coverage: float, calibration_split: str = "val"
+    rows: Sequence[MutableMapping[str, Any]],
+    coverage: float,
+    calibration_split: str = "val",
+    magnitude_n: float | None = None,
 ) -> tuple[Conformal | None, dict[str, dict[str, float]]]:
     """Calibrate on the ``calibration_split`` rows of prediction rows (split, reference, prediction and,
     where the head gives them, scale or lower/upper); write ``lower``/``upper`` into every row; return the
@@ -147,6 +174,7 @@ def calibrate_rows(
         scale=column(calib, "scale"),
         lower=column(calib, "lower_raw"),
         upper=column(calib, "upper_raw"),
+        magnitude_n=magnitude_n,
     )
     report: dict[str, dict[str, float]] = {}
     for split in dict.fromkeys(r["split"] for r in rows):

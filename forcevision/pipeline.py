@@ -330,7 +330,12 @@ def event_reports(
     out: dict[str, Any] = {}
     coverage = (cfg.get("intervals") or {}).get("coverage")
     if coverage is not None:
-        calibration, per_split = calibrate_rows(rows, float(coverage))
+        scale = str((cfg.get("intervals") or {}).get("scale", "none"))
+        if scale not in ("none", "magnitude"):
+            raise ValueError(f"intervals.scale: unknown '{scale}'; valid: none, magnitude")
+        # magnitude: s0 = the training targets' std, a force scale fixed by the training data alone
+        magnitude = max(float(np.std(dm.targets("train"))), 1e-6) if scale == "magnitude" else None
+        calibration, per_split = calibrate_rows(rows, float(coverage), magnitude_n=magnitude)
         if calibration is not None:
             out["intervals"] = {**calibration.to_dict(), **per_split}
             module.calibration = calibration.to_dict()  # saved with the checkpoint for predict and stream

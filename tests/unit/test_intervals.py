@@ -71,3 +71,17 @@ def test_calibration_set_itself_is_covered_at_least_nominally(values, alpha):
     fitted = Conformal.fit(y, np.zeros_like(y), 1 - alpha)
     lo, hi = fitted.interval(np.zeros_like(y))
     assert interval_metrics(y, lo, hi)["coverage"] >= 1 - alpha - 1e-12
+
+
+def test_magnitude_intervals_widen_with_the_force_and_round_trip():
+    rng = np.random.default_rng(2)
+    yhat = rng.uniform(0, 100, 4000)
+    y = yhat + rng.normal(0, 1 + yhat / 20)  # errors grow with the force
+    fitted = Conformal.fit(y[:2000], yhat[:2000], 0.9, magnitude_n=20.0)
+    assert fitted.kind == "magnitude" and Conformal.from_dict(fitted.to_dict()) == fitted
+    lo, hi = fitted.interval(yhat[2000:])
+    assert 0.88 <= interval_metrics(y[2000:], lo, hi)["coverage"] <= 0.92
+    width = hi - lo
+    assert width[np.argmax(yhat[2000:])] > 4 * width[np.argmin(yhat[2000:])]
+    with pytest.raises(ValueError, match="magnitude_n"):
+        Conformal.fit(y, yhat, 0.9, magnitude_n=0.0)

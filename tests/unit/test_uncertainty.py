@@ -37,7 +37,7 @@ def test_uncertainty_heads_are_copies_of_the_head_and_leave_the_force_alone():
 
 
 @pytest.mark.parametrize(
-    ("uncertainty", "kind", "extra"), [("none", "absolute", []), ("gaussian", "scaled", ["scale"])]
+    ("uncertainty", "kind", "extra"), [("none", "magnitude", []), ("gaussian", "scaled", ["scale"])]
 )
 def test_a_run_calibrates_on_val_writes_intervals_and_keeps_them_in_the_checkpoint(
     compose, uncertainty, kind, extra
@@ -69,7 +69,9 @@ def test_a_run_calibrates_on_val_writes_intervals_and_keeps_them_in_the_checkpoi
     assert sum(inside) / len(inside) == pytest.approx(intervals["test"]["coverage"])
     assert json.loads((out / "metrics.json").read_text())["intervals"]["kind"] == kind
     module = load_checkpoint(out / "checkpoints" / "best.ckpt")
-    assert module.calibration == {k: intervals[k] for k in ("kind", "coverage", "q", "n_calibration")}
+    assert module.calibration == {
+        k: intervals[k] for k in ("kind", "coverage", "q", "n_calibration", "magnitude_n")
+    }
     assert set(metrics["alarm"]) == {"val", "test"} and metrics["alarm"]["test"]["lookahead_frames"] == 7
     phases = metrics["breakdown"]["test"]["phase"]
     assert sum(v["n"] for v in phases.values()) == metrics["test"]["n"]
