@@ -126,9 +126,10 @@ print(json.dumps({
 
 
 def _env(site: Path) -> dict[str, str]:
-    """The environment of a user's shell with the package installed in ``site``."""
+    """The environment of a user's shell with the package installed in ``site`` and the forcevision under
+    test importable (this checkout, wherever another copy may be installed)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("FORCEVISION_")}
-    env.update(PYTHONPATH=str(site), FORCEVISION_OFFLINE="1", COLUMNS="200")
+    env.update(PYTHONPATH=os.pathsep.join([str(site), str(REPO)]), FORCEVISION_OFFLINE="1", COLUMNS="200")
     return env
 
 
