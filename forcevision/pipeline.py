@@ -77,6 +77,8 @@ class RunParts:
     datamodule: ForceDataModule
     targets: TargetStatistics
     finetune: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: target frames per split a quick check (trainer.fast_dev_run) kept; 0 for a full run
+    quick_check: int = 0
 
     @property
     def estimator(self) -> ForceEstimator:
@@ -253,7 +255,7 @@ def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
     # training randomness (shuffles, dropout) starts from the seed whatever assembly drew: a cold feature
     # cache (extraction DataLoaders draw seeds) and a warm one then train the same model
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
-    return RunParts(module=module, datamodule=dm, targets=targets, finetune=finetuned)
+    return RunParts(module=module, datamodule=dm, targets=targets, finetune=finetuned, quick_check=quick)
 
 
 def evaluation_trainer(accelerator: str = "auto", loggers: Any = False) -> L.Trainer:
@@ -328,9 +330,10 @@ def event_reports(
     from forcevision.intervals import calibrate_rows
 
     out: dict[str, Any] = {}
-    coverage = (cfg.get("intervals") or {}).get("coverage")
+    intervals = dict(cfg.get("intervals") or {})
+    coverage = intervals.get("coverage")
     if coverage is not None:
-        scale = str((cfg.get("intervals") or {}).get("scale", "none"))
+        scale = str(intervals.get("scale", "none"))
         if scale not in ("none", "magnitude"):
             raise ValueError(f"intervals.scale: unknown '{scale}'; valid: none, magnitude")
         # magnitude: s0 = the training targets' std, a force scale fixed by the training data alone
@@ -533,7 +536,7 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
         }
     name = str(cfg.get("optimized_metric") or "val/mae")
     metrics["optimized_metric"] = {"name": name, "value": objective(metrics, name)}
-    quick = quick_check_targets(cfg.trainer.get("fast_dev_run"), dm.batch_size)
+    quick = parts.quick_check
     if quick:  # say so next to the numbers: they come from a few windows, not from the benchmark
         metrics["quick_check"] = {"targets_per_split": quick, "recordings": len(dm.recordings)}
         print(

@@ -240,14 +240,16 @@ def source_inputs(source: Source, recording: Recording | None = None, depth_give
     """The encoder inputs a source can feed: rgb, depth-based ones with depth, state with robot state."""
     if source.is_raw:
         return {"rgb", *DEPTH_INPUTS} if depth_given else {"rgb"}
-    has_state = recording is not None and recording.state is not None
+    inputs = {"rgb"}
     # an RGB-only store (ingest format=video_csv) keeps depth as [T, 0, 0]: no depth-based input then
     has_depth = recording is None or (len(recording.depth) > 0 and recording.depth[0].size > 0)
-    return {
-        "rgb",
-        *(DEPTH_INPUTS if has_depth else ()),
-        *(("state", "indentation") if has_state and has_depth else ("state",) if has_state else ()),
-    }
+    if has_depth:
+        inputs.update(DEPTH_INPUTS)
+    if recording is not None and recording.state is not None:
+        inputs.add("state")
+        if has_depth:
+            inputs.add("indentation")  # the tool tip below the rest surface: state and depth
+    return inputs
 
 
 def check_inputs(module: ForceLitModule, available: set[str], ckpt_path: str, source: Source) -> None:
