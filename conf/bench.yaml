@@ -6,6 +6,7 @@ source: ../shared/data/gao2018-liver-1-1   # frames decoded from these PNGs; a m
 frames: 140          # frames streamed per composition (the first 20 warm up and are not counted)
 extract_frames: 80   # frames of the once-per-frame vs once-per-window comparison
 quick: false         # true → tiny sizes (a smoke run of every measurement, numbers meaningless)
+pipelined: true      # also time the pipelined streams (bench.PIPELINE_CONFIGS) beside the sequential ones
 threads: null        # torch CPU threads; null → torch's default
 out: bench.json      # the results (JSON)
 docs: null           # a markdown file whose <!-- bench:start --> … <!-- bench:end --> section gets the tables

@@ -17,5 +17,6 @@ extract:
   cache: false
 metrics:
   bin_width: null    # null → the checkpoint's
+  angle_above_n: 10.0  # a 3-axis checkpoint (model.target=xyz): the angle error is scored above this |F| (N)
 # progress bars are drawn on a terminal only; quiet: true (or FORCEVISION_QUIET=1) turns them off, the summary stays
 quiet: false

@@ -22,6 +22,12 @@ onnx_slots: null     # with onnx: the encoder slots (and `head`) run in onnxrunt
                      # [rgb, head]; null → every slot and the head
 channels_last: false # true → channels-last memory format for the encoders (faster convolutions on GPUs)
 threads: null        # torch CPU threads; null → torch's default (1 is steadier on a busy machine)
+pipeline: false      # true → pipelined (forcevision.stream_pipeline): each frame's preparation (and the
+                     # pipeline_early_slots encoders) in one thread, the other encoders and the head in
+                     # another, overlapping across frames; latency is then arrival → force
+pipeline_early_slots: []  # with pipeline: encoder slots run in the preparation thread, e.g. [points]
+pipeline_early_thread: false  # with pipeline: true → those slots get a thread of their own (3 stages)
+pipeline_threads: null    # with pipeline: torch threads [prepare, model], e.g. [1, 1]; null → threads each
 plugins:
   dirs: []           # extra plugin folders whose components the checkpoint uses
 

@@ -66,18 +66,28 @@ extract:             # staged feature extraction
 
 metrics:
   bin_width: 20.0    # newtons, per-bin error over |force| as the paper's Fig. 6
+  angle_above_n: 10.0  # model.target=xyz: the force direction's error is scored where the reference |F| exceeds it
 
 model:               # (the model group fills encoders, fusion, temporal)
   # what the head gives besides the force: none | gaussian (a second head of the same kind gives σ, Gaussian
   # NLL) | quantile (two more heads give the quantiles' levels, pinball loss). Any head, plugins' too.
   uncertainty: none
   quantiles: [0.05, 0.95]
+  # the force axes predicted: z (the recordings' force axis) | xyz (one more head of the same kind per tangential
+  # axis; metrics.json gains per-axis errors, |F| error and the angle error above metrics.angle_above_n)
+  target: z
 
 intervals:           # split-conformal prediction intervals, calibrated on the val split (forcevision/intervals.py)
   coverage: 0.9      # nominal share of frames inside; null → none. Wraps any head: ŷ ± q, or scaled by its σ
                      # (uncertainty=gaussian), or around its quantiles (uncertainty=quantile)
   scale: magnitude   # a point head's interval: none (ŷ ± q) | magnitude (ŷ ± q (1 + |ŷ| / s0), s0 = the
                      # training forces' std: errors grow with the force)
+  calibrate_on: val  # val | crossfit: also the training split's out-of-fold residuals, from `folds` head-only
+                     # models, each trained without one contiguous block of every recording (staged runs only;
+                     # folds + 1 head trainings; forcevision/crossfit.py). Not the default: on the synthetic
+                     # liver (contact_tcn, 5 seeds) it covered 0.79 ± 0.05 of test, val 0.92 ± 0.04
+                     # (docs/results.md)
+  folds: 5           # crossfit: blocks per recording (>= 2)
 
 alarm:               # excess-force alarms evaluated as events (forcevision/alarms.py; metrics.json: alarm)
   threshold: 20.0    # newtons on |F|, or a fraction of the training max as "0.3max"

@@ -24,8 +24,12 @@ def nearest_frame_predictions(
     train: Sequence[tuple[int, np.ndarray]],
     evaluated: Sequence[tuple[int, np.ndarray]],
     fallback: float,
+    values: Sequence[np.ndarray] | None = None,
 ) -> np.ndarray:
-    """For each evaluated target, the force of the nearest-in-time training target of its recording."""
+    """For each evaluated target, the force of the nearest-in-time training target of its recording.
+
+    ``values`` (one array per recording, e.g. a force column other than the target's) replaces the copied
+    ``recording.target``."""
     train_by_rec: dict[int, np.ndarray] = {}
     for rec, idx in train:
         train_by_rec[rec] = np.sort(np.concatenate([train_by_rec.get(rec, np.zeros(0, np.int64)), idx]))
@@ -43,5 +47,5 @@ def nearest_frame_predictions(
             nearest = np.where(np.abs(t[idx] - t[left]) <= np.abs(t[right] - t[idx]), left, right)
         else:
             nearest = np.full(len(idx), tr[0])
-        out.append(recordings[rec].target[nearest])
+        out.append((recordings[rec].target if values is None else values[rec])[nearest])
     return np.concatenate(out).astype(np.float32) if out else np.zeros(0, np.float32)

@@ -6,7 +6,10 @@ per-window heads, the all-in streaming rate (decode, preprocessing, points, enco
 lite image backbone + PointNet + causal TCN and of the paper's VGG16 RPC-TCN, VGG16's feature
 extraction rate against this CPU's bf16 matmul rate, and the ONNX export's agreement and latency ratio.
 Absolute times hold only on the machine that made them (and a shared machine moves them): read the
-ratios. Medians, with p99 for streaming. Where a GPU is present, the streams are timed on it too.
+ratios. Medians, with p99 for streaming. Each stream runs sequentially (decode, then push) and, where
+:data:`PIPELINE_CONFIGS` has one, pipelined (``forcevision.stream_pipeline``: preparation and the model
+overlap in two threads); throughput is 1000 / the median interval between outputs, latency a frame's
+arrival to its force. Where a GPU is present, the streams are timed on it too.
 Writes ``bench.json`` and, with ``docs=<file>``, the tables between ``<!-- bench:start -->`` and
 ``<!-- bench:end -->`` in that file.
 """
@@ -37,6 +40,7 @@ __all__ = [
     "run",
     "sequence_head_speed",
     "stream_rate",
+    "stream_timing",
     "vgg16_extraction",
 ]
 
@@ -183,6 +187,39 @@ def _onnx_export(module: Any, directory: Path) -> Path:
     return directory / "onnx"
 
 
+def stream_timing(
+    arrived: Sequence[float], done: Sequence[float], compute_ms: Sequence[float]
+) -> dict[str, float]:
+    """Rates of a stream's outputs (oldest first): ``arrived`` and ``done`` are when each output's
+    completing frame was handed in and its force came out (``time.perf_counter()`` s).
+
+    Throughput ``fps_p50`` / ``fps_p99`` is 1000 / the median (99th percentile) interval in ms between
+    successive outputs; latency is ``done − arrived`` (``latency_fps_*`` its inverse, what a stream
+    that waits for each force before the next frame would give); ``compute_ms_*`` the compute alone.
+    """
+    intervals = np.diff(np.asarray(done, dtype=np.float64)) * 1e3
+    latency = (np.asarray(done, dtype=np.float64) - np.asarray(arrived, dtype=np.float64)) * 1e3
+    if len(intervals) < 1:
+        raise ValueError(f"stream timing: needs at least 2 timed outputs, got {len(done)}")
+    p50, p99 = (float(np.percentile(intervals, q)) for q in (50, 99))
+    lat50, lat99 = (float(np.percentile(latency, q)) for q in (50, 99))
+    return {
+        "fps_p50": 1e3 / p50,
+        "fps_p99": 1e3 / p99,
+        "interval_ms_p50": p50,
+        "interval_ms_p99": p99,
+        "latency_ms_p50": lat50,
+        "latency_ms_p99": lat99,
+        "latency_fps_p50": 1e3 / lat50,
+        "latency_fps_p99": 1e3 / lat99,
+        "compute_ms_p50": float(np.percentile(compute_ms, 50)),
+        "compute_ms_p99": float(np.percentile(compute_ms, 99)),
+        # the per-frame time as earlier benches reported it: the latency
+        "ms_p50": lat50,
+        "ms_p99": lat99,
+    }
+
+
 def stream_rate(
     model: Mapping[str, Any],
     frames: Sequence[Mapping[str, str]],
@@ -192,46 +229,68 @@ def stream_rate(
     warmup: int = 20,
     device: str = "cpu",
     onnx_slots: Sequence[str] = (),
+    pipeline: Mapping[str, Any] | None = None,
+    ort_threads: int | None = None,
 ) -> dict[str, Any]:
     """All-in streaming rate: for every frame, decode its PNGs and ``push`` it (points, encoders, head).
 
     ``onnx_slots`` (encoder slots and/or ``head``) run in onnxruntime (fp32, from an export of the same
-    module), the rest in torch at ``precision``. Returns fps at the median and p99 per-frame time, their
-    ms, the wait (lookahead frames) and the forces (to compare configurations). On a GPU each push ends
-    in a host copy of the force, so the time includes the synchronisation.
+    module, ``ort_threads`` intra-op threads per session; None: torch's count), the rest in torch at
+    ``precision``. ``pipeline`` (``PipelinedStream`` keywords: ``early_slots``, ``prepare_threads``,
+    ``model_threads``, ``in_flight``) pipelines the stream, decode included, frames pushed as fast as
+    it takes them; None: the sequential ``StreamingPredictor``, decode then push, one after the other.
+    Returns :func:`stream_timing` over the outputs of frames from ``warmup`` on, the wait (lookahead
+    frames) and the forces (to compare configurations). On a GPU each push ends in a host copy of the
+    force, so the time includes the synchronisation.
     """
     from forcevision.inference import TorchBackend, onnx_where_asked
     from forcevision.stream import StreamingPredictor
+    from forcevision.stream_pipeline import PipelinedStream
 
     module = _module(model).to(device)
     backend: Any = TorchBackend(module, precision=precision, channels_last=channels_last)
+    arrived: list[float] = []
+    done: list[float] = []
+    compute: list[float] = []
+    forces: list[float] = []
     with tempfile.TemporaryDirectory(prefix="forcevision-bench-stream-") as tmp:
         if onnx_slots:
             from forcevision.export import OnnxBackend
 
-            backend = onnx_where_asked(
-                backend, OnnxBackend(_onnx_export(_module(model), Path(tmp))), onnx_slots
-            )
-        predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics)
-        times, forces = [], []
-        for i, frame in enumerate(frames):
-            start = time.perf_counter()
-            out = predictor.push(_decode(frame))
-            if i >= warmup:
-                times.append(time.perf_counter() - start)
-            if out is not None:
-                forces.append(out.force)
-    p50, p99 = float(np.percentile(times, 50)) * 1e3, float(np.percentile(times, 99)) * 1e3
+            export = _onnx_export(_module(model), Path(tmp))
+            backend = onnx_where_asked(backend, OnnxBackend(export, threads=ort_threads), onnx_slots)
+        lookahead = int(backend.lookahead)
+        if pipeline is None:
+            predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics)
+            for i, frame in enumerate(frames):
+                start = time.perf_counter()
+                out = predictor.push(_decode(frame))
+                end = time.perf_counter()
+                if out is not None:
+                    forces.append(out.force)
+                    if i >= warmup:
+                        arrived.append(start)
+                        done.append(end)
+                        compute.append((end - start) * 1e3)
+        else:
+            with PipelinedStream(
+                backend, decode=_decode, intrinsics=recording.intrinsics, **dict(pipeline)
+            ) as stream:
+                for out in stream.run(frames):
+                    forces.append(out.force)
+                    if out.frame + lookahead >= warmup:
+                        arrived.append(out.arrived_s)
+                        done.append(out.done_s)
+                        compute.append(out.timing.total_ms)
     return {
-        "fps_p50": 1e3 / p50,
-        "fps_p99": 1e3 / p99,
-        "ms_p50": p50,
-        "ms_p99": p99,
-        "frames": len(times),
-        "lookahead_frames": backend.lookahead,
+        **stream_timing(arrived, done, compute),
+        "frames": len(done),
+        "lookahead_frames": lookahead,
         "precision": dict(backend.precisions) if hasattr(backend, "precisions") else precision,
         "onnx_slots": list(onnx_slots),
+        "ort_threads": ort_threads,
         "channels_last": channels_last,
+        "pipeline": dict(pipeline) if pipeline is not None else None,
         "forces": forces,
     }
 
@@ -261,12 +320,64 @@ STREAM_CONFIGS: dict[str, list[tuple[str, dict[str, str], bool, tuple[str, ...]]
 }
 
 
+#: pipelined configurations (``forcevision.stream_pipeline.PipelinedStream``) timed per composition
+#: beside the sequential ones: (name, the STREAM_CONFIGS entry whose backends it pipelines,
+#: onnxruntime intra-op threads per session (None: torch's count), PipelinedStream keywords). Stage
+#: ``prepare`` decodes, computes the points and runs ``early_slots``; stage ``model`` the rest and the head.
+PIPELINE_CONFIGS: dict[str, list[tuple[str, str, int | None, dict[str, Any]]]] = {
+    "lite_pointnet_causal": [
+        (
+            "pipelined: decode, points, PointNet bf16 (1 thread) → onnxruntime lite0 + head (1 thread)",
+            "onnxruntime lite0 + head, torch PointNet bf16",
+            1,
+            {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 1},
+        ),
+        (
+            "pipelined: decode, points, PointNet bf16 (1 thread) → onnxruntime lite0 + head (2 threads)",
+            "onnxruntime lite0 + head, torch PointNet bf16",
+            2,
+            {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 1},
+        ),
+        (
+            "pipelined, 3 stages: decode, points → PointNet bf16 (1 thread) → onnxruntime lite0 + head "
+            "(1 thread)",
+            "onnxruntime lite0 + head, torch PointNet bf16",
+            1,
+            {"early_slots": ["points"], "early_thread": True, "prepare_threads": 1, "model_threads": 1},
+        ),
+        (
+            "pipelined: decode, points → PointNet bf16 + onnxruntime lite0 + head (2 threads)",
+            "onnxruntime lite0 + head, torch PointNet bf16",
+            2,
+            {"early_slots": [], "prepare_threads": 1, "model_threads": 2},
+        ),
+    ],
+    "rpctcn_vgg16": [
+        (
+            "pipelined: decode, points, PointNet (1 thread) → VGG16 bf16 + head (2 threads)",
+            "torch VGG16 bf16",
+            None,
+            {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 2},
+        ),
+    ],
+}
+
+
 def stream_comparison(
-    name: str, model: Mapping[str, Any], frames: Sequence[Mapping[str, str]], recording: Any, warmup: int
+    name: str,
+    model: Mapping[str, Any],
+    frames: Sequence[Mapping[str, str]],
+    recording: Any,
+    warmup: int,
+    pipelined: bool = True,
 ) -> dict[str, Any]:
-    """Every configuration of :data:`STREAM_CONFIGS` ``[name]``, side by side: rates, and each one's force
-    difference to the first; ``best`` names the fastest at the median."""
+    """Every configuration of :data:`STREAM_CONFIGS` ``[name]`` and (``pipelined``) of
+    :data:`PIPELINE_CONFIGS` ``[name]``, side by side: throughput and latency, each one's force
+    difference to the first, and a pipelined one's to the sequential stream it pipelines (same backends:
+    0 unless the thread counts change the kernels' sums). ``best`` names the highest throughput at the
+    median, ``best_sequential`` the best without a pipeline; the latency is ``best``'s."""
     runs: dict[str, dict[str, Any]] = {}
+    sequential = {entry[0]: entry for entry in STREAM_CONFIGS[name]}
     for label, precision, channels_last, onnx_slots in STREAM_CONFIGS[name]:
         runs[label] = stream_rate(
             model,
@@ -277,13 +388,45 @@ def stream_comparison(
             warmup=warmup,
             onnx_slots=onnx_slots,
         )
+    pipes = PIPELINE_CONFIGS.get(name, []) if pipelined else []
+    for label, base, ort_threads, pipeline in pipes:
+        if base not in sequential:
+            raise ValueError(
+                f"PIPELINE_CONFIGS['{name}']: '{label}' pipelines '{base}', which is not one of "
+                f"STREAM_CONFIGS['{name}'] ({sorted(sequential)})"
+            )
+        _, precision, channels_last, onnx_slots = sequential[base]
+        runs[label] = stream_rate(
+            model,
+            frames,
+            recording,
+            precision=precision,
+            channels_last=channels_last,
+            warmup=warmup,
+            onnx_slots=onnx_slots,
+            pipeline=pipeline,
+            ort_threads=ort_threads,
+        )
+        runs[label]["pipelines"] = base
+        runs[label]["difference_to_sequential"] = difference_to(runs[base], runs[label])
     reference = next(iter(runs.values()))
     for run in runs.values():
         run["difference_to_first"] = difference_to(reference, run)
     for run in runs.values():
         run.pop("forces")
     best = max(runs, key=lambda k: runs[k]["fps_p50"])
-    return {"configs": runs, "best": best, "fps_p50": runs[best]["fps_p50"], "fps_p99": runs[best]["fps_p99"]}
+    best_sequential = max(sequential, key=lambda k: runs[k]["fps_p50"])
+    return {
+        "configs": runs,
+        "best": best,
+        "fps_p50": runs[best]["fps_p50"],
+        "fps_p99": runs[best]["fps_p99"],
+        "latency_ms_p50": runs[best]["latency_ms_p50"],
+        "latency_ms_p99": runs[best]["latency_ms_p99"],
+        "latency_fps_p50": runs[best]["latency_fps_p50"],
+        "best_sequential": best_sequential,
+        "sequential_fps_p50": runs[best_sequential]["fps_p50"],
+    }
 
 
 def extract_speedup(
@@ -415,9 +558,21 @@ def tables(result: Mapping[str, Any]) -> str:
             "≥ 60 fps p50",
         ),
         (
+            "`stream_latency_ms_lite_pointnet_causal` p50 / p99 (arrival → force, same configuration)",
+            f"{r['streams']['lite_pointnet_causal']['latency_ms_p50']:.1f} / "
+            f"{r['streams']['lite_pointnet_causal']['latency_ms_p99']:.1f} ms",
+            "stated",
+        ),
+        (
             f"`stream_fps_rpctcn_vgg16` p50 / p99 ({r['streams']['rpctcn_vgg16']['best']}, channels_last)",
             f"{r['stream_fps_rpctcn_vgg16']:.1f} / {r['streams']['rpctcn_vgg16']['fps_p99']:.1f} fps",
             "≥ 15 fps p50",
+        ),
+        (
+            "`stream_latency_ms_rpctcn_vgg16` p50 / p99 (arrival → force, same configuration)",
+            f"{r['streams']['rpctcn_vgg16']['latency_ms_p50']:.1f} / "
+            f"{r['streams']['rpctcn_vgg16']['latency_ms_p99']:.1f} ms",
+            "stated",
         ),
         (
             "`vgg16_fraction_of_matmul_peak` (VGG16 bf16 GFLOP/s ÷ bf16 matmul GFLOP/s)",
@@ -444,17 +599,20 @@ def tables(result: Mapping[str, Any]) -> str:
 
 
 def stream_table(streams: Mapping[str, Any]) -> str:
-    """Every streaming configuration: fps p50 / p99, and its force difference to the composition's first
-    (fp32) configuration, as the largest |Δ| over the first's spread of forces."""
+    """Every streaming configuration: throughput fps p50 / p99 (1000 / the interval between successive
+    outputs), latency p50 / p99 (a frame's arrival to its force), and its force difference to the
+    composition's first (fp32) configuration, as the largest |Δ| over the first's spread of forces."""
     lines = [
-        "| composition | configuration | fps p50 | fps p99 | max \\|Δforce\\| ÷ spread vs first |",
-        "| --- | --- | --- | --- | --- |",
+        "| composition | configuration | fps p50 | fps p99 | latency ms p50 | latency ms p99 | "
+        "max \\|Δforce\\| ÷ spread vs first |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, stream in streams.items():
         for label, run in stream["configs"].items():
             diff = run["difference_to_first"]["relative_to_spread"]
             lines.append(
                 f"| {name} | {label} | {run['fps_p50']:.1f} | {run['fps_p99']:.1f} | "
+                f"{run['latency_ms_p50']:.1f} | {run['latency_ms_p99']:.1f} | "
                 f"{'—' if label == next(iter(stream['configs'])) else f'{diff:.1e}'} |"
             )
     return "\n".join(lines)
@@ -507,11 +665,12 @@ def run(cfg: DictConfig) -> int:
     result["extract"] = extract_speedup(frames[: 24 if quick else int(cfg.extract_frames)], rec)
     result["extract_speedup"] = result["extract"]["speedup"]
     warmup = 4 if quick else 20
+    pipelined = bool(cfg.get("pipelined", True))
     result["streams"] = {
         "lite_pointnet_causal": stream_comparison(
-            "lite_pointnet_causal", LITE_POINTNET_CAUSAL, frames, rec, warmup
+            "lite_pointnet_causal", LITE_POINTNET_CAUSAL, frames, rec, warmup, pipelined
         ),
-        "rpctcn_vgg16": stream_comparison("rpctcn_vgg16", RPCTCN_VGG16, frames, rec, warmup),
+        "rpctcn_vgg16": stream_comparison("rpctcn_vgg16", RPCTCN_VGG16, frames, rec, warmup, pipelined),
     }
     if torch.cuda.is_available():  # the same streams on the GPU (batch 1, synchronised per frame)
         result["streams_gpu"] = {
@@ -524,8 +683,14 @@ def run(cfg: DictConfig) -> int:
         }
         for stream in result["streams_gpu"].values():
             stream.pop("forces")
-    result["stream_fps_lite_pointnet_causal"] = result["streams"]["lite_pointnet_causal"]["fps_p50"]
-    result["stream_fps_rpctcn_vgg16"] = result["streams"]["rpctcn_vgg16"]["fps_p50"]
+    for name, stream in result["streams"].items():
+        # throughput of the best configuration, and that configuration's latency (arrival → force)
+        result[f"stream_fps_{name}"] = stream["fps_p50"]
+        result[f"stream_fps_p99_{name}"] = stream["fps_p99"]
+        result[f"stream_latency_ms_{name}"] = stream["latency_ms_p50"]
+        result[f"stream_latency_ms_p99_{name}"] = stream["latency_ms_p99"]
+        result[f"stream_latency_fps_{name}"] = stream["latency_fps_p50"]
+        result[f"stream_fps_sequential_{name}"] = stream["sequential_fps_p50"]
     result["onnx"] = onnx_agreement(LITE_POINTNET_CAUSAL, runs=3 if quick else 20)
     result["onnx_max_abs_diff"] = float(result["onnx"].get("onnx_max_abs_diff", float("nan")))
     out = Path(cfg.out)

@@ -32,6 +32,7 @@ BUILTIN_MODULES = (
     "forcevision.models.encoders.indentation",
     "forcevision.models.fusion.concat",
     "forcevision.models.fusion.attention",
+    "forcevision.models.fusion.products",
     "forcevision.models.temporal.tcn",
     "forcevision.models.temporal.lstm",
     "forcevision.models.temporal.single_frame",

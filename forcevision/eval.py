@@ -61,18 +61,30 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
     max_abs_force = targets.max_abs_force  # the training split's, from the checkpoint
     data_cfg = to_container(cfg.data)
     data_cfg["points"] = dict(provenance["points"] or data_cfg.get("points") or {})  # as in training
-    dm = ForceDataModule(data_cfg, est.lookbehind, est.lookahead, est.input_keys, max_abs_force=max_abs_force)
+    dm = ForceDataModule(
+        data_cfg,
+        est.lookbehind,
+        est.lookahead,
+        est.input_keys,
+        max_abs_force=max_abs_force,
+        tangential=est.target == "xyz",
+    )
     dm.setup()
     precision = canonical_precision(cfg.extract.get("precision") or provenance["extract_precision"])
     extract = {**to_container(cfg.extract), "precision": precision}
     dm, _ = serve_features(est, dm, extract, cfg.paths.cache_dir, dm.eval_splits)
     bin_width = float(cfg.metrics.bin_width or targets.bin_width)
-    results, rows = evaluate(evaluation_trainer(str(cfg.accelerator)), module, dm, max_abs_force, bin_width)
+    angle_above_n = float(cfg.metrics.get("angle_above_n") or 10.0)
+    results, rows = evaluate(
+        evaluation_trainer(str(cfg.accelerator)), module, dm, max_abs_force, bin_width, angle_above_n
+    )
     out_dir = run_output_dir(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
     metrics: dict[str, Any] = dict(results)
-    metrics["baselines"] = baselines(dm, max_abs_force, bin_width, train_median=targets.median)
+    metrics["baselines"] = baselines(
+        dm, max_abs_force, bin_width, train_median=targets.median, angle_above_n=angle_above_n
+    )
     metrics["pretrained"] = dict(provenance["pretrained"] or {})
     metrics["max_abs_force"] = max_abs_force
     metrics["checkpoint"] = str(Path(cfg.ckpt_path).resolve())

@@ -12,9 +12,10 @@ ceil((n + 1)(1 - alpha)) / n empirical quantile of the scores. It wraps any head
 - ``quantile``: s = max(lo - y, y - hi) for a head's quantiles (conformalised quantile regression,
   Romano et al. 2019), interval [lo - q, hi + q].
 
-The calibration set is the validation split, never test. Frames of a video are not exchangeable (a
-blocked split moves in time), so the guarantee is approximate there; the coverage actually reached on
-the test split is what we report.
+The calibration set is the validation split (with ``intervals.calibrate_on=crossfit`` pooled with the
+training split's out-of-fold residuals, forcevision/crossfit.py), never test. Frames of a video are not
+exchangeable (a blocked split moves in time), so the guarantee is approximate there; the coverage actually
+reached on the test split is what we report.
 """
 
 from __future__ import annotations
@@ -154,17 +155,20 @@ def calibrate_rows(
     coverage: float,
     calibration_split: str = "val",
     magnitude_n: float | None = None,
+    extra: Sequence[Mapping[str, Any]] = (),
 ) -> tuple[Conformal | None, dict[str, dict[str, float]]]:
     """Calibrate on the ``calibration_split`` rows of prediction rows (split, reference, prediction and,
-    where the head gives them, scale or lower/upper); write ``lower``/``upper`` into every row; return the
-    calibration and each split's coverage and width (None and {} when there is nothing to calibrate on)."""
+    where the head gives them, scale or lower/upper) pooled with the ``extra`` calibration rows (cross-fitted
+    out-of-fold predictions, forcevision/crossfit.py); write ``lower``/``upper`` into every row of ``rows``;
+    return the calibration and each split's coverage and width (None and {} when there is nothing to
+    calibrate on)."""
 
     def column(split_rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray | None:
         if not split_rows or key not in split_rows[0]:
             return None
         return np.array([float(r[key]) for r in split_rows])
 
-    calib = [r for r in rows if r["split"] == calibration_split]
+    calib = [r for r in rows if r["split"] == calibration_split] + list(extra)
     if len(calib) == 0:
         return None, {}
     fitted = Conformal.fit(

@@ -99,12 +99,15 @@ PREDICTION_COLUMNS = ("split", "recording", "frame", "t", "reference", "predicti
 #: written after those when the rows carry them: the calibrated interval (forcevision/intervals.py), then
 #: what the head gave before calibration (σ of a Gaussian head, or its raw quantiles)
 INTERVAL_COLUMNS = ("lower", "upper", "scale", "lower_raw", "upper_raw")
+#: written after those when the rows carry them (model.target=xyz): the x and y forces, reference and predicted
+AXIS_COLUMNS = ("reference_x", "reference_y", "prediction_x", "prediction_y")
 
 
 def write_predictions(path: str | os.PathLike[str], rows: Iterable[Mapping[str, Any]]) -> Path:
-    """predictions.csv with one row per evaluated frame (and its interval where one was calibrated)."""
+    """predictions.csv with one row per evaluated frame (its interval where one was calibrated, its x and y
+    forces for a 3-axis model)."""
     rows = list(rows)
-    columns = PREDICTION_COLUMNS + tuple(c for c in INTERVAL_COLUMNS if rows and c in rows[0])
+    columns = PREDICTION_COLUMNS + tuple(c for c in INTERVAL_COLUMNS + AXIS_COLUMNS if rows and c in rows[0])
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     writer.writeheader()

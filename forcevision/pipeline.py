@@ -39,6 +39,7 @@ from forcevision.runtime import keep_freed_memory
 from forcevision.safety import UnsafeConfigError, check_targets, safe_load
 from forcevision.targets import TargetStatistics
 from forcevision.validation import CompositionError, ConfigKeyError, check_composition
+from forcevision.vector_metrics import vector_report
 
 __all__ = [
     "CONFIG_ERRORS",
@@ -203,6 +204,7 @@ def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
         clip_centres=int(cfg.data.clip_centres) if cfg.train_mode == "end_to_end" else None,
         on_nan=str(cfg.get("on_nan", "stop")),
         seed=int(cfg.seed),
+        tangential=estimator.target == "xyz",
     )
     dm.setup()
     if quick:  # fast_dev_run: its batches' windows are all that is read, fine-tuned on and encoded
@@ -212,6 +214,7 @@ def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
         float(cfg.metrics.bin_width),
         normalise=bool(cfg.normalise_target),
         inverse_bin=cfg.get("loss_weighting") == "inverse_bin",
+        tangential=dm.tangential_targets("train") if dm.tangential else None,
     )
     finetuned = _finetune(cfg, estimator, dm)
     if cfg.train_mode == "staged":
@@ -271,7 +274,12 @@ def evaluation_trainer(accelerator: str = "auto", loggers: Any = False) -> L.Tra
 
 
 def evaluate(
-    trainer: L.Trainer, module: ForceLitModule, dm: ForceDataModule, max_abs_force: float, bin_width: float
+    trainer: L.Trainer,
+    module: ForceLitModule,
+    dm: ForceDataModule,
+    max_abs_force: float,
+    bin_width: float,
+    angle_above_n: float = 10.0,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Score the module on the data module's evaluation splits: per-split metrics and prediction rows.
 
@@ -279,6 +287,8 @@ def evaluate(
     (:func:`forcevision.metrics.evaluate_arrays`), with the training split's ``max_abs_force`` as the
     percent-of-max divisor and bin range, so a checkpoint scores the same way on any data. Each target
     frame of a split is scored exactly once (checked: a repeat or a gap is an error, not a number).
+    A 3-axis model (``model.target=xyz``) adds ``xyz`` to each split: per-axis errors, the magnitude's and
+    the angle's above ``angle_above_n`` N (:func:`forcevision.vector_metrics.vector_report`).
     """
     if trainer.world_size != 1:
         raise ValueError(
@@ -294,6 +304,12 @@ def evaluate(
             ref = torch.cat([c["reference"] for c in chunks]).numpy()
             pred = torch.cat([c["prediction"] for c in chunks]).numpy()
             results[split] = evaluate_arrays(ref, pred, max_abs_force, bin_width)
+            if "prediction_xy" in chunks[0]:
+                results[split]["xyz"] = vector_report(
+                    np.column_stack([torch.cat([c["reference_xy"] for c in chunks]).numpy(), ref]),
+                    np.column_stack([torch.cat([c["prediction_xy"] for c in chunks]).numpy(), pred]),
+                    angle_above_n,
+                )
     rows = prediction_rows(module.eval_predictions, [r.name for r in dm.recordings])
     return results, rows
 
@@ -327,6 +343,7 @@ def event_reports(
     too), excess-force alarms as events, and the errors by condition (issue 14)."""
     from forcevision.alarms import AlarmSpec, alarm_report, resolve_threshold
     from forcevision.breakdown import breakdown
+    from forcevision.crossfit import calibration_rows
     from forcevision.intervals import calibrate_rows
 
     out: dict[str, Any] = {}
@@ -338,9 +355,11 @@ def event_reports(
             raise ValueError(f"intervals.scale: unknown '{scale}'; valid: none, magnitude")
         # magnitude: s0 = the training targets' std, a force scale fixed by the training data alone
         magnitude = max(float(np.std(dm.targets("train"))), 1e-6) if scale == "magnitude" else None
-        calibration, per_split = calibrate_rows(rows, float(coverage), magnitude_n=magnitude)
+        # intervals.calibrate_on=crossfit: the training split's out-of-fold rows join val's (crossfit.py)
+        extra, how = calibration_rows(cfg, module, dm)
+        calibration, per_split = calibrate_rows(rows, float(coverage), magnitude_n=magnitude, extra=extra)
         if calibration is not None:
-            out["intervals"] = {**calibration.to_dict(), **per_split}
+            out["intervals"] = {**calibration.to_dict(), **how, **per_split}
             module.calibration = calibration.to_dict()  # saved with the checkpoint for predict and stream
     alarm = dict(cfg.get("alarm") or {})
     if alarm.get("threshold") is not None:
@@ -505,13 +524,19 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
         dm,
         parts.targets.max_abs_force,
         parts.targets.bin_width,
+        angle_above_n=float(cfg.metrics.get("angle_above_n", 10.0)),
     )
 
     metrics: dict[str, Any] = dict(results)
     metrics.update(event_reports(cfg, rows, module, dm, parts.targets))
     if best and module.calibration is not None:
         store_calibration(Path(best), module.calibration)
-    metrics["baselines"] = baselines(dm, parts.targets.max_abs_force, parts.targets.bin_width)
+    metrics["baselines"] = baselines(
+        dm,
+        parts.targets.max_abs_force,
+        parts.targets.bin_width,
+        angle_above_n=float(cfg.metrics.get("angle_above_n", 10.0)),
+    )
     metrics["pretrained"] = dict(module.provenance["pretrained"])
     if parts.finetune:
         metrics["finetune"] = parts.finetune

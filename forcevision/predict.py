@@ -74,6 +74,8 @@ DEFAULT_FPS = 30.0
 WINDOW_BATCH = 256
 #: the calibrated interval (N) of a checkpoint that carries one (intervals.coverage at training), as columns
 INTERVAL_COLUMNS = {"lower": "lower_n", "upper": "upper_n"}
+#: a 3-axis checkpoint's (model.target=xyz) tangential forces: predictions.csv columns after the interval's
+AXIS_COLUMNS = {"force_x": "force_x_n", "force_y": "force_y_n"}
 _DIGITS = re.compile(r"(\d+)")
 
 
@@ -311,10 +313,10 @@ def window_predictions(
     """The head over every target of the recording in one sequence-level pass (``forward_sequence``: the
     TCN runs fully convolutionally, equal to per-window within 1e-5) on the cached features: ``frame``
     and ``force`` (N); with the checkpoint's calibrated interval, ``lower`` and ``upper`` (N, predictions.csv
-    columns lower_n, upper_n).
+    columns lower_n, upper_n); from a 3-axis checkpoint, ``force_x`` and ``force_y`` (N).
     """
     module.to(device).eval()
-    frames, forces, bounds = [], [], []
+    frames, forces, bounds, axes = [], [], [], []
     with torch.inference_mode():
         for rec, targets in dm.splits["all"]:
             if not len(targets):
@@ -332,12 +334,19 @@ def window_predictions(
             interval = module.interval(force, extra)
             if interval is not None:
                 bounds.append([b.numpy().reshape(-1) for b in interval])
+            tangential = module.estimator.axis_sequence(features)
+            if tangential:  # model.target=xyz: the x and y heads, in newtons
+                stacked = torch.stack([tangential[k][0] for k in AXIS_COLUMNS], dim=-1)
+                axes.append(module.tangential_newtons(stacked).cpu().numpy())
     if not frames:
         return {"frame": np.zeros(0, np.int64), "force": np.zeros(0, np.float32)}
     out = {"frame": np.concatenate(frames), "force": np.concatenate(forces)}
     if bounds:  # the checkpoint's calibrated interval (forcevision/intervals.py)
         out["lower"] = np.concatenate([b[0] for b in bounds])
         out["upper"] = np.concatenate([b[1] for b in bounds])
+    if axes:
+        xy = np.concatenate(axes)
+        out.update({key: xy[:, i] for i, key in enumerate(AXIS_COLUMNS)})
     return out
 
 
@@ -387,8 +396,10 @@ def _number(value: float) -> str:
 def write_prediction_csv(
     path: Path, time_s: np.ndarray, predictions: Mapping[str, np.ndarray], reference: np.ndarray | None
 ) -> Path:
-    """predictions.csv: frame, time_s, force_n (+ reference_n with forces, lower_n/upper_n with an interval)."""
-    extra = [(col, predictions[key]) for key, col in INTERVAL_COLUMNS.items() if key in predictions]
+    """predictions.csv: frame, time_s, force_n (+ lower_n/upper_n with an interval, force_x_n/force_y_n from a
+    3-axis checkpoint, reference_n with forces)."""
+    columns = {**INTERVAL_COLUMNS, **AXIS_COLUMNS}
+    extra = [(col, predictions[key]) for key, col in columns.items() if key in predictions]
     if reference is not None:
         extra.append(("reference_n", reference))
     buf = io.StringIO()

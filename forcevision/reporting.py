@@ -18,6 +18,7 @@ from forcevision.baselines import median_predictions, nearest_frame_predictions
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.metrics import evaluate_arrays
 from forcevision.outputs import write_metrics, write_predictions
+from forcevision.vector_metrics import vector_report
 
 __all__ = [
     "CURVES_FILE",
@@ -48,11 +49,16 @@ _RATIO_NOTE = "÷ median: MAE over the median baseline's MAE (below 1 beats it)"
 def prediction_rows(
     predictions: Mapping[str, Sequence[Mapping[str, Tensor]]], recording_names: Sequence[str]
 ) -> list[dict[str, Any]]:
-    """One row per evaluated window (split, recording, frame, t, reference, prediction), in split order."""
+    """One row per evaluated window (split, recording, frame, t, reference, prediction; the x and y forces of a
+    3-axis model; what an uncertainty head gave), in split order."""
     rows = []
     for split, chunks in predictions.items():
         for chunk in chunks:
             extra = {k: chunk[k].tolist() for k in ("scale", "lower_raw", "upper_raw") if k in chunk}
+            for key in ("reference", "prediction"):  # model.target=xyz: the x and y forces too
+                if f"{key}_xy" in chunk:
+                    xy = chunk[f"{key}_xy"].reshape(-1, 2)
+                    extra[f"{key}_x"], extra[f"{key}_y"] = xy[:, 0].tolist(), xy[:, 1].tolist()
             for i, (rec, frame, t, ref, pred) in enumerate(
                 zip(
                     chunk["recording"].tolist(),
@@ -78,12 +84,18 @@ def prediction_rows(
 
 
 def baselines(
-    dm: ForceDataModule, max_abs_force: float, bin_width: float, train_median: float | None = None
+    dm: ForceDataModule,
+    max_abs_force: float,
+    bin_width: float,
+    train_median: float | None = None,
+    angle_above_n: float = 10.0,
 ) -> dict[str, dict[str, Any]]:
     """The vision-free baselines on the evaluated splits, scored like the model (same divisor and bins).
 
     Without training frames in ``dm`` (evaluation from a checkpoint), ``median`` uses the training
-    median stored in the checkpoint and ``nearest_frame`` is not defined.
+    median stored in the checkpoint and ``nearest_frame`` is not defined. With the x and y forces
+    (``dm.tangential``, model.target=xyz) and training frames, each baseline also predicts the vector (the
+    per-axis training medians; the nearest training frame's x, y, z) and gets the model's ``xyz`` report.
     """
     train_forces = dm.targets("train")
     has_train = len(train_forces) > 0
@@ -103,7 +115,36 @@ def baselines(
                 dm.recordings, dm.splits["train"], dm.splits[split], float(med[0])
             )
             out["nearest_frame"][split] = evaluate_arrays(ref, near, max_abs_force, bin_width)
+        if has_train and getattr(dm, "tangential", False):
+            _vector_baselines(dm, split, ref, med, near, out, angle_above_n)
     return out
+
+
+def _vector_baselines(
+    dm: ForceDataModule,
+    split: str,
+    ref: np.ndarray,
+    med: np.ndarray,
+    near: np.ndarray,
+    out: dict[str, dict[str, Any]],
+    angle_above_n: float,
+) -> None:
+    """Add the 3-axis report of the median and nearest-frame baselines to ``out[<baseline>][split]``."""
+    train_xy, ref_xy = dm.tangential_targets("train"), dm.tangential_targets(split)
+    reference = np.column_stack([ref_xy, ref])
+    median_xy = np.broadcast_to(np.median(train_xy, axis=0), ref_xy.shape)
+    out["median"][split]["xyz"] = vector_report(reference, np.column_stack([median_xy, med]), angle_above_n)
+    xy = [
+        nearest_frame_predictions(
+            dm.recordings,
+            dm.splits["train"],
+            dm.splits[split],
+            0.0,
+            [r.force[:, axis] for r in dm.recordings],
+        )
+        for axis in (0, 1)
+    ]
+    out["nearest_frame"][split]["xyz"] = vector_report(reference, np.column_stack([*xy, near]), angle_above_n)
 
 
 def curve_points(out_dir: Path, column: str) -> list[tuple[int, float]]:
@@ -265,16 +306,39 @@ def _ms(value: float | None) -> str:
     return "—" if value is None else f"{value:.0f} ms"
 
 
+def _vector_text(report: Mapping[str, Any]) -> str:
+    """``MAE x/y/z …, |F| MAE …, median angle error …`` of one 3-axis report."""
+    axes = "/".join(format(report["per_axis"][a]["mae"], ".2f") for a in ("x", "y", "z"))
+    angle = report["angle"]["median_deg"]
+    return (
+        f"MAE x/y/z {axes} N, |F| MAE {report['magnitude']['mae']:.2f} N, median angle error "
+        f"{'—' if angle is None else format(angle, '.1f') + '°'}"
+    )
+
+
+def _vector_line(metrics: Mapping[str, Any], split: str) -> str | None:
+    """The 3-axis line of a split (model.target=xyz): the model's errors, then the median baseline's."""
+    got = (metrics.get(split) or {}).get("xyz")
+    if not got:
+        return None
+    line = f"{split} xyz: {_vector_text(got)} above {got['angle']['above_n']:g} N (n = {got['angle']['n']})"
+    base = (((metrics.get("baselines") or {}).get("median") or {}).get(split) or {}).get("xyz")
+    return line + (f"; median baseline: {_vector_text(base)}" if base else "")
+
+
 def event_lines(metrics: Mapping[str, Any], split: str = "test") -> list[str]:
-    """One line each for the split's calibrated interval and its excess-force alarms (where reported)."""
-    lines = []
+    """One line each for the split's 3-axis errors, calibrated interval and excess-force alarms (where
+    reported)."""
+    vector = _vector_line(metrics, split)
+    lines = [vector] if vector else []
     intervals = metrics.get("intervals") or {}
     if split in intervals:
         got = intervals[split]
         width = got.get("mean_width")
+        on = "val + out-of-fold" if intervals.get("calibrate_on") == "crossfit" else "val"
         lines.append(
             f"{split} interval (nominal {intervals['coverage']:.0%}, {intervals['kind']}, calibrated on "
-            f"{intervals['n_calibration']} val frames): coverage {got['coverage']:.1%}, mean width "
+            f"{intervals['n_calibration']} {on} frames): coverage {got['coverage']:.1%}, mean width "
             f"{'∞' if width is None else format(width, '.2f')} N"
         )
     alarm = (metrics.get("alarm") or {}).get(split)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import csv
 import io
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -152,10 +152,35 @@ class StreamingPredictor:
     def push(self, frame: Mapping[str, Any]) -> Prediction | None:
         """Add the next frame; the force of the frame whose window it completes, or None while filling up."""
         start = time.perf_counter()
-        inputs = self.converter(frame)
-        prepared = time.perf_counter()
+        return self.push_inputs(self.converter(frame), start=start)
+
+    def encode(self, inputs: Mapping[str, torch.Tensor], slots: Iterable[str]) -> dict[str, torch.Tensor]:
+        """Raw features ``{slot: [1, D]}`` of ``slots`` for one frame's model inputs (``converter(frame)``),
+        as ``push`` computes them: for a caller that encodes some slots ahead (a pipelined stream)."""
         with torch.inference_mode():
-            features = [self.backend.encode(slot, inputs[key]) for slot, key in self.slots.items()]
+            return {slot: self.backend.encode(slot, inputs[self.slots[slot]]) for slot in slots}
+
+    def push_inputs(
+        self,
+        inputs: Mapping[str, torch.Tensor],
+        encoded: Mapping[str, torch.Tensor] | None = None,
+        *,
+        start: float | None = None,
+    ) -> Prediction | None:
+        """``push`` of a frame already converted (``converter(frame)``), with the raw features of the slots
+        in ``encoded`` computed ahead (``encode``); ``start`` (``time.perf_counter()``) is when its
+        preparation began, for the timing (None: now)."""
+        prepared = time.perf_counter()
+        start = prepared if start is None else start
+        given = dict(encoded or {})
+        unknown = sorted(set(given) - set(self.slots))
+        if unknown:
+            raise ValueError(f"encoded: unknown encoder slot(s) {unknown}; slots: {sorted(self.slots)}")
+        with torch.inference_mode():
+            features = [
+                given[slot] if slot in given else self.backend.encode(slot, inputs[key])
+                for slot, key in self.slots.items()
+            ]
             for slot, feature in zip(self.slots, features, strict=True):
                 self._store(slot, feature)
             self._sync(features)
@@ -240,6 +265,28 @@ def stream_backend(module: Any, cfg: DictConfig) -> InferenceBackend:
     return onnx_where_asked(torch_backend, OnnxBackend(cfg.onnx, threads=cfg.threads), slots)
 
 
+def _pipeline(backend: InferenceBackend, cfg: DictConfig, camera: Mapping[str, Any]) -> Any:
+    """The ``pipeline=true`` stream: a PipelinedStream with ``pipeline_early_slots``,
+    ``pipeline_early_thread`` and ``pipeline_threads`` (``[prepare, model]`` torch threads) from ``cfg``."""
+    from forcevision.stream_pipeline import PipelinedStream
+
+    threads = cfg.get("pipeline_threads")
+    if threads is not None and (isinstance(threads, str | int) or len(threads) != 2):
+        raise ValueError(
+            f"pipeline_threads: expected [prepare, model] torch threads (e.g. [1, 1]) or null, got {threads}"
+        )
+    prepare, model = (None, None) if threads is None else (int(threads[0]), int(threads[1]))
+    return PipelinedStream(
+        backend,
+        cfg.lookahead,
+        early_slots=list(cfg.get("pipeline_early_slots") or []),
+        early_thread=bool(cfg.get("pipeline_early_thread")),
+        prepare_threads=prepare,
+        model_threads=model,
+        **camera,
+    )
+
+
 def _percentile(values: Sequence[float], q: float) -> float:
     return float(np.percentile(np.asarray(values, dtype=np.float64), q)) if values else float("nan")
 
@@ -264,32 +311,42 @@ def run(cfg: DictConfig) -> int:
     backend = stream_backend(module, cfg)
     recording = _pick(load_recordings({"root": str(cfg.source)}), cfg.recording)
     needs_rest = any(uses_rest_depth(key, backend.points) for key in backend.slots.values())
-    predictor = StreamingPredictor(
-        backend,
-        lookahead=cfg.lookahead,
-        rest_depth=_rest_depth(recording, cfg.rest_frames) if needs_rest else None,
-        intrinsics=recording.intrinsics,
-        depth_scale=recording.depth_scale,
-        meta=recording.meta,
-    )
+    camera = {
+        "rest_depth": _rest_depth(recording, cfg.rest_frames) if needs_rest else None,
+        "intrinsics": recording.intrinsics,
+        "depth_scale": recording.depth_scale,
+        "meta": recording.meta,
+    }
+    pipeline = _pipeline(backend, cfg, camera) if cfg.get("pipeline") else None
+    predictor = pipeline.predictor if pipeline else StreamingPredictor(backend, cfg.lookahead, **camera)
     n = len(recording) if cfg.max_frames is None else min(int(cfg.max_frames), len(recording))
     if n < 1:
         raise ValueError(f"max_frames: must be a positive number of frames, got {cfg.max_frames}")
     t = recording.t.astype(np.int64)
     interval_s = float(np.median(np.diff(t[:n]))) * 1e-9 if n > 1 else float("nan")
-    print(f"{recording.name}: {n} frames at {1 / interval_s:.1f} fps; {predictor.describe()}")
+    print(f"{recording.name}: {n} frames at {1 / interval_s:.1f} fps; {(pipeline or predictor).describe()}")
     rows: list[Prediction] = []
     timings: list[PushTiming] = []
     start = time.perf_counter()
-    for i in range(n):
-        if cfg.realtime:
-            delay = (t[i] - t[0]) * 1e-9 - (time.perf_counter() - start)
-            if delay > 0:
-                time.sleep(delay)
-        out = predictor.push(recording_frame(recording, i))
-        timings.append(predictor.last_timing)
-        if out is not None:
-            rows.append(out)
+    try:
+        for i in range(n):
+            if cfg.realtime:
+                delay = (t[i] - t[0]) * 1e-9 - (time.perf_counter() - start)
+                if delay > 0:
+                    time.sleep(delay)
+            if pipeline is not None:
+                rows += pipeline.push(recording_frame(recording, i))
+                continue
+            out = predictor.push(recording_frame(recording, i))
+            timings.append(predictor.last_timing)
+            if out is not None:
+                rows.append(out)
+        if pipeline is not None:
+            rows += pipeline.flush()
+            timings = [p.timing for p in rows]  # per output: compute of its completing frame, both stages
+    finally:
+        if pipeline is not None:
+            pipeline.close()
     elapsed = time.perf_counter() - start
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
@@ -306,6 +363,12 @@ def run(cfg: DictConfig) -> int:
     )
     path = atomic_write_text(f"{HydraConfig.get().runtime.output_dir}/stream.csv", text.getvalue())
     total = [tm.total_ms for tm in timings]
+    if pipeline is not None:  # latency_ms: arrival → force, waiting between the stages included
+        arrival = [p.latency_ms for p in rows]
+        print(
+            f"pipelined, arrival → force: p50 {_percentile(arrival, 50):.2f} ms, p99 "
+            f"{_percentile(arrival, 99):.2f} ms; compute (both stages) below"
+        )
     print(
         f"latency per frame: p50 {_percentile(total, 50):.2f} ms, p99 {_percentile(total, 99):.2f} ms "
         f"(encode p50 {_percentile([tm.encode_ms for tm in timings], 50):.2f} ms, head p50 "

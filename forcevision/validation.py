@@ -687,7 +687,15 @@ def check_composition(cfg: Any) -> None:
     """Fail before any data is generated, read or encoded: unknown keys (:func:`check_keys`), encoders
     over recordings without their modality, windows longer than a recording or its split block."""
     check_keys(cfg)
+    from forcevision.crossfit import check_config  # intervals.calibrate_on, intervals.folds
+
+    check_config(cfg)
     data, model = _plain(cfg.get("data")), _plain(cfg.get("model"))
+    if model.get("target", "z") == "xyz" and cfg.get("train_mode") == "end_to_end":
+        raise ValueError(
+            "model.target=xyz needs train_mode=staged (end_to_end clips give the z force only); set "
+            "train_mode=staged or model.target=z"
+        )
     recordings = recording_summaries(data)
     if not recordings or not model.get("encoders") or not model.get("temporal"):
         return

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import mmap
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -49,6 +49,17 @@ class _PageReleaser:
         self.reads[index] = n
 
 
+def check_tangential(recordings: Iterable[Recording]) -> None:
+    """Raise unless every recording's forces are (x, y, z) with z the modelled axis, as ``model.target=xyz``
+    needs (its axis heads predict columns 0 and 1, the force head ``force_axis`` = 2)."""
+    for rec in recordings:
+        if rec.force.ndim != 2 or rec.force.shape[1] != 3 or int(rec.force_axis) != 2:
+            raise ValueError(
+                f"model.target=xyz: recording '{rec.name}' has forces of shape {tuple(rec.force.shape)} with "
+                f"force_axis {rec.force_axis}; the 3-axis target needs [T, 3] forces (x, y, z) and force_axis 2"
+            )
+
+
 class FrameDataset(Dataset):
     """One item per (recording, frame): the model inputs of that frame."""
 
@@ -82,7 +93,8 @@ class WindowDataset(Dataset):
     """One item per target frame: its window of inputs (raw frames, or cached features) and its force.
 
     Items carry ``force`` (newtons), ``recording`` (index), ``frame`` and ``t`` (ns) so predictions
-    can be written back with their provenance.
+    can be written back with their provenance; with ``tangential`` (``model.target=xyz``) also ``force_xy``,
+    the frame's x and y forces ``[2]``.
     """
 
     def __init__(
@@ -93,9 +105,13 @@ class WindowDataset(Dataset):
         keys: Sequence[str] = (),
         points: PointCloudSpec | None = None,
         features: Sequence[dict[str, np.ndarray]] | None = None,
+        tangential: bool = False,
     ) -> None:
         for rec, tgt in targets:  # every target, not just the ends: a bad one would wrap around silently
             spec.check_targets(tgt, len(recordings[rec]), recordings[rec].name)
+        if tangential:
+            check_tangential(recordings[rec] for rec, _ in targets)
+        self.tangential = bool(tangential)
         self.recordings = recordings
         self.spec = spec
         self.keys = tuple(sorted(keys))
@@ -117,6 +133,8 @@ class WindowDataset(Dataset):
             "frame": frame,
             "t": int(recording.t[frame]),
         }
+        if self.tangential:
+            item["force_xy"] = torch.tensor(recording.force[frame, :2], dtype=torch.float32)
         if self.features is not None:
             item["features"] = {
                 slot: torch.from_numpy(arr[window]) for slot, arr in self.features[rec].items()

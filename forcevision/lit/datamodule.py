@@ -73,9 +73,12 @@ class ForceDataModule(L.LightningDataModule):
         on_nan: str = "stop",
         seed: int | None = None,
         labelled: bool = True,
+        tangential: bool = False,
     ) -> None:
         super().__init__()
         self.cfg = dict(data)
+        #: model.target=xyz: windows carry the x and y forces too (``force_xy``)
+        self.tangential = bool(tangential)
         #: the training order and every loader's generator derive from it (None: torch's initial seed, i.e.
         #: what seed_everything set), so a resumed run sees the same batches as an uninterrupted one
         self.seed = int(torch.initial_seed() if seed is None else seed) % 2**63
@@ -227,6 +230,12 @@ class ForceDataModule(L.LightningDataModule):
         parts = [self.recordings[r].target[idx] for r, idx in self.splits[split]]
         return np.concatenate(parts) if parts else np.zeros(0, np.float32)
 
+    def tangential_targets(self, split: str) -> np.ndarray:
+        """The x and y forces (N) of a split's target frames ``[n, 2]``, in dataset order (model.target=xyz)."""
+        self.setup()
+        parts = [self.recordings[r].force[idx, :2] for r, idx in self.splits[split]]
+        return np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 2), np.float32)
+
     @property
     def max_abs_force(self) -> float:
         """The percent-of-max divisor: largest |force| over the training targets (no val/test frame read).
@@ -292,6 +301,7 @@ class ForceDataModule(L.LightningDataModule):
             keys=self.keys,
             points=self.points,
             features=self.features,
+            tangential=self.tangential,
         )
 
     def loader(self, split: str, shuffle: bool = False, share: tuple[int, int] | None = None) -> DataLoader:

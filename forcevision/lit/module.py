@@ -166,6 +166,14 @@ class ForceLitModule(L.LightningModule):
         )
         self.register_buffer("target_mean", torch.tensor(float(stats.mean)))
         self.register_buffer("target_std", torch.tensor(max(float(stats.std), 1e-6)))
+        if self.estimator.axis_heads:
+            if stats.tangential_mean is None or stats.tangential_std is None:
+                raise ValueError(
+                    "model.target=xyz needs targets.tangential_mean and targets.tangential_std (the x and y "
+                    "training forces' statistics: TargetStatistics.of(..., tangential=<[n, 2] forces>))"
+                )
+            self.register_buffer("tangential_mean", torch.tensor(stats.tangential_mean, dtype=torch.float32))
+            self.register_buffer("tangential_std", torch.tensor(stats.tangential_std, dtype=torch.float32))
         self.train_metrics = ForceMetrics(max_abs_force=stats.max_abs_force, bin_width=stats.bin_width)
         self.val_metrics = ForceMetrics(max_abs_force=stats.max_abs_force, bin_width=stats.bin_width)
         self.train_loss, self.val_loss = MeanMetric(), MeanMetric()  # epoch means, weighted by batch size
@@ -191,17 +199,23 @@ class ForceLitModule(L.LightningModule):
                 "t": batch["t"][valid],
                 "recording": batch["recording"][:, None].expand_as(valid)[valid],
             }
-            if self.estimator.uncertainty != "none":
+            if self.estimator.uncertainty != "none" or self.estimator.axis_heads:
                 raise ValueError(
-                    f"model.uncertainty={self.estimator.uncertainty} needs window batches (train_mode=staged); "
-                    "end_to_end clips give the force only"
+                    f"model.uncertainty={self.estimator.uncertainty} and model.target={self.estimator.target} "
+                    "need window batches (train_mode=staged); end_to_end clips give the z force only"
                 )
             return pred, info
-        info = {k: batch[k] for k in ("force", "frame", "t", "recording") if k in batch}
-        if self.estimator.uncertainty == "none":
+        info = {k: batch[k] for k in ("force", "force_xy", "frame", "t", "recording") if k in batch}
+        if self.estimator.uncertainty == "none" and not self.estimator.axis_heads:
             return self.estimator(batch), info
         outputs = self.estimator.outputs(batch)
-        info["uncertainty"] = {k: v for k, v in outputs.items() if k != "force"}
+        axes = set(self.estimator.axis_heads)
+        if self.estimator.uncertainty != "none":
+            info["uncertainty"] = {k: v for k, v in outputs.items() if k != "force" and k not in axes}
+        if axes:
+            info["tangential"] = torch.stack(
+                [outputs[k].reshape(outputs["force"].shape) for k in self.estimator.axis_heads], dim=-1
+            )
         return outputs["force"], info
 
     def forward(self, batch: Mapping[str, Any]) -> Tensor:
@@ -235,9 +249,27 @@ class ForceLitModule(L.LightningModule):
         else:
             data_loss = self.loss_fn(pred_n, target_n)
         loss = data_loss + 1e-3 * self.estimator.extra_loss()
+        if "tangential" in info:
+            loss = loss + self._tangential_loss(info)
         if "uncertainty" in info:
             loss = loss + self._uncertainty_loss(pred_n.detach(), target_n, info["uncertainty"])
         return loss, pred_n * self.target_std + self.target_mean, info
+
+    def _tangential_loss(self, info: Mapping[str, Tensor]) -> Tensor:
+        """The axis heads' loss (model.target=xyz): the same loss on the x and y forces, each normalised by its
+        own training statistics, summed over the two axes (so each axis weighs as much as z)."""
+        if "force_xy" not in info:
+            raise ValueError(
+                "model.target=xyz: the batch has no 'force_xy' (the data module must be built with "
+                "tangential=True)"
+            )
+        target = (info["force_xy"].float() - self.tangential_mean) / self.tangential_std
+        pred = info["tangential"].reshape(target.shape)
+        return 2.0 * self.loss_fn(pred, target)
+
+    def tangential_newtons(self, normalised: Tensor) -> Tensor:
+        """The axis heads' normalised outputs ``[..., 2]`` in newtons (x, y)."""
+        return normalised.float() * self.tangential_std + self.tangential_mean
 
     def _uncertainty_loss(self, pred_n: Tensor, target_n: Tensor, extra: Mapping[str, Tensor]) -> Tensor:
         """Gaussian NLL of the target around the (detached) force output with the predicted log σ, or the
@@ -373,6 +405,17 @@ class ForceLitModule(L.LightningModule):
                         for k, v in self.uncertainty_in_newtons(info["uncertainty"]).items()
                     }
                     if "uncertainty" in info
+                    else {}
+                ),
+                **(
+                    {
+                        "reference_xy": info["force_xy"].detach().float().reshape(-1, 2).cpu(),
+                        "prediction_xy": self.tangential_newtons(info["tangential"])
+                        .detach()
+                        .reshape(-1, 2)
+                        .cpu(),
+                    }
+                    if "tangential" in info
                     else {}
                 ),
             }

@@ -50,10 +50,18 @@ def _seeded(seed: int | None, slot: str, build: Any) -> Any:
 
 #: model.uncertainty: what a head gives besides the force, each from its own copy of the temporal head
 UNCERTAINTY_OUTPUTS = {"none": (), "gaussian": ("log_scale",), "quantile": ("lower", "upper")}
+#: model.target: the force axes predicted. The force head gives z (the recordings' ``force_axis``); ``xyz`` adds
+#: one copy of the temporal head per tangential axis, named here (their outputs, normalised per axis)
+TARGET_OUTPUTS = {"z": (), "xyz": ("force_x", "force_y")}
 
 
 class ForceEstimator(nn.Module):
     """encoders → fusion → temporal head; predicts the (normalised) force of each window's target.
+
+    ``target`` (``model.target``): ``z``, the force along the recordings' ``force_axis``; or ``xyz``, which adds
+    one head of the same kind per tangential axis (``force_x``, ``force_y``), so the output width follows the
+    target and no dimension is written twice. Each axis head shares the encoders and the fusion, not the head,
+    so the z output, streaming and export stay as they are.
 
     ``uncertainty`` (``model.uncertainty``): ``none``; ``gaussian`` (a second head of the same kind gives
     log σ, trained with the Gaussian NLL around the force head's output); or ``quantile`` (two more heads
@@ -69,8 +77,12 @@ class ForceEstimator(nn.Module):
         seed: int | None = None,
         uncertainty: str = "none",
         quantiles: tuple[float, float] | list[float] = (0.05, 0.95),
+        target: str = "z",
     ) -> None:
         super().__init__()
+        if target not in TARGET_OUTPUTS:
+            raise ValueError(f"model.target: unknown '{target}'; valid: {', '.join(TARGET_OUTPUTS)}")
+        self.target = target
         if uncertainty not in UNCERTAINTY_OUTPUTS:
             raise ValueError(
                 f"model.uncertainty: unknown '{uncertainty}'; valid: {', '.join(UNCERTAINTY_OUTPUTS)}"
@@ -104,16 +116,22 @@ class ForceEstimator(nn.Module):
             temporal, config_key="model.temporal", in_dim=int(self.fusion.out_dim)
         )
         self.standardisers = nn.ModuleDict({slot: FeatureStandardiser(d) for slot, d in in_dims.items()})
-        self.uncertainty_heads = nn.ModuleDict(
+        self.uncertainty_heads = self._head_copies(temporal, UNCERTAINTY_OUTPUTS[uncertainty], seed)
+        self.axis_heads = self._head_copies(temporal, TARGET_OUTPUTS[target], seed)
+
+    def _head_copies(
+        self, temporal: Mapping[str, Any], names: tuple[str, ...], seed: int | None
+    ) -> nn.ModuleDict:
+        """One more temporal head of the configured kind per name (each from its own seeded RNG stream)."""
+        in_dim = int(self.fusion.out_dim)
+        return nn.ModuleDict(
             {
                 name: _seeded(
                     seed,
                     f"temporal:{name}",
-                    lambda: TEMPORAL_HEADS.build(
-                        temporal, config_key="model.temporal", in_dim=int(self.fusion.out_dim)
-                    ),
+                    lambda: TEMPORAL_HEADS.build(temporal, config_key="model.temporal", in_dim=in_dim),
                 )
-                for name in UNCERTAINTY_OUTPUTS[uncertainty]
+                for name in names
             }
         )
 
@@ -171,11 +189,12 @@ class ForceEstimator(nn.Module):
         return self.temporal(self.fusion(normed))
 
     def head_outputs(self, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
-        """Like :meth:`head`, plus each uncertainty head's output: ``{"force": [B], "log_scale": [B], …}``
-        (normalised units), the fusion computed once."""
+        """Like :meth:`head`, plus each uncertainty and axis head's output: ``{"force": [B], "log_scale": [B],
+        "force_x": [B], …}`` (normalised units), the fusion computed once."""
         normed = {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
         fused = self.fusion(normed)
-        return {"force": self.temporal(fused), **{k: h(fused) for k, h in self.uncertainty_heads.items()}}
+        extra = {**self.uncertainty_heads, **self.axis_heads}
+        return {"force": self.temporal(fused), **{k: h(fused) for k, h in extra.items()}}
 
     def outputs(self, batch: Mapping[str, Tensor]) -> dict[str, Tensor]:
         """Raw frames (or cached ``features``) → :meth:`head_outputs` per window."""
@@ -258,7 +277,16 @@ class ForceEstimator(nn.Module):
     def uncertainty_sequence(self, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
         """Raw features ``{slot: [B, L, D]}`` → each uncertainty head's normalised output for every target
         ``[B, L − rf + 1]`` (columns as :meth:`forward_sequence`); {} for ``uncertainty=none``."""
-        if not self.uncertainty_heads:
+        return self._extra_sequence(self.uncertainty_heads, features)
+
+    def axis_sequence(self, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """Raw features ``{slot: [B, L, D]}`` → each axis head's normalised output (``force_x``, ``force_y``) for
+        every target ``[B, L − rf + 1]`` (columns as :meth:`forward_sequence`); {} for ``target=z``."""
+        return self._extra_sequence(self.axis_heads, features)
+
+    def _extra_sequence(self, heads: nn.ModuleDict, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """The given extra heads over every window of the sequences, one fusion pass."""
+        if not heads:
             return {}
         fused = self.fusion(
             {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
@@ -266,7 +294,7 @@ class ForceEstimator(nn.Module):
         b, length, d = fused.shape
         w = int(self.temporal.receptive_field)
         windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2).reshape(b * (length - w + 1), w, d)
-        return {k: h(windows).reshape(b, length - w + 1) for k, h in self.uncertainty_heads.items()}
+        return {k: h(windows).reshape(b, length - w + 1) for k, h in heads.items()}
 
     def forward(self, batch: Mapping[str, Tensor]) -> Tensor:
         """Raw frames (or cached ``features``) → normalised force per window."""

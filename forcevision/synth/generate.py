@@ -15,7 +15,14 @@ import numpy as np
 
 from forcevision.data.recording import Recording
 from forcevision.progress import progress_bar
-from forcevision.synth.physics import hertz_force, lateral_path, press_schedule, qlv_response, sensor_reading
+from forcevision.synth.physics import (
+    hertz_force,
+    lateral_drag,
+    lateral_path,
+    press_schedule,
+    qlv_response,
+    sensor_reading,
+)
 from forcevision.synth.presets import PRESETS, TOOLS, TissuePreset, Tool, get_preset
 from forcevision.synth.render import (
     GRAZING_COS,
@@ -231,6 +238,7 @@ def _make_recording(
     )  # mu * direction while sliding
     tilt = 0.05 * tr["axis"][:, None, :2]
     shear = ((friction + tilt) * per_tool.T[..., None]).sum(axis=0)  # [n, 2]
+    shear = shear + lateral_drag(per_tool.T, vel_xy).sum(axis=0)
     for k in range(2):
         force[:, k] = sensor_reading(-shear[:, k], bias[k], sensor_rng)
     force[:, 2] = sensor_reading(normal, bias[2], sensor_rng)
@@ -256,8 +264,12 @@ def _make_recording(
     t = t0 + np.rint(np.arange(n) * 1e9 / FPS).astype(np.int64) + jitter
     # robot kinematics live in the robot's base frame, registered to the plate, not in the camera's
     vel = np.gradient(bottom, dt, axis=1)
-    state = np.concatenate([np.concatenate([bottom[j], vel[j]], axis=1) for j in range(n_tools)], axis=1)
-    fields = [f"{a}{j}" for j in range(n_tools) for a in ("x", "y", "z", "vx", "vy", "vz")]
+    # per tool: tip position, velocity and the shaft's unit axis (the robot knows its tool's orientation)
+    axis = np.broadcast_to(tr["axis"][:, None, :], bottom.shape)
+    state = np.concatenate(
+        [np.concatenate([bottom[j], vel[j], axis[j]], axis=1) for j in range(n_tools)], axis=1
+    )
+    fields = [f"{a}{j}" for j in range(n_tools) for a in ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az")]
     meta = {
         "generator": "synth",
         "preset": preset.name,
@@ -283,7 +295,7 @@ def _make_recording(
         "camera_from_specimen": {"origin": scene.pose.origin.tolist(), "axes": scene.pose.axes.tolist()},
         "state_fields": fields,
         "state_frame": "plate (m, m/s; z up from the plate, the robot base registered to it): bottom point of "
-        "each tool tip",
+        "each tool tip, its velocity, and the unit axis of its shaft (tip to handle)",
     }
     return Recording(
         name=f"synth-{preset.name}-{seed}-{index}",

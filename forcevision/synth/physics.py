@@ -5,7 +5,9 @@ plate: Hertz, F = 4/3 * E* * sqrt(R) * delta**1.5 with E* = E / (1 - nu**2), tim
 correction of Dimitriadis et al. (2002), a polynomial in chi = sqrt(R * delta) / h. Viscoelasticity is
 quasi-linear (Fung): F(t) = int G(t - s) dFe(s)/ds ds with a Prony series G(t) = g_inf + sum g_i exp(-t/tau_i),
 G(0) = 1, evaluated by the exact recursion for Fe piecewise linear in time. The surface dimple is Hertz's
-surface displacement field (inside and outside the contact radius a = sqrt(R * delta)).
+surface displacement field (inside and outside the contact radius a = sqrt(R * delta)). Tangential forces:
+Coulomb friction mu * F while the tip slides, shear from an oblique tool axis, and viscous drag beta * F * v
+while it moves sideways in contact.
 """
 
 from __future__ import annotations
@@ -116,6 +118,21 @@ def hertz_surface_slope(r: np.ndarray, delta: float, radius: float, taper: float
         env = np.exp(-(((rr - a) / taper) ** 2))
         dw_out = dw_out * env - w_out * env * 2 * (rr - a) / taper**2
     return np.where(r < a, -r / radius, dw_out).astype(r.dtype, copy=False)
+
+
+#: viscous (rate-dependent) friction of a tip ploughing through soft tissue, s/m: at 5 cm/s it adds 0.1 of the
+#: normal force to the Coulomb share; wet tissue friction grows with sliding speed
+DRAG_COEFFICIENT = 2.0
+
+
+def lateral_drag(
+    normal_force: np.ndarray, velocity: np.ndarray, coefficient: float = DRAG_COEFFICIENT
+) -> np.ndarray:
+    """Drag on the tissue, N, of a tip moving sideways in contact: viscous friction ``coefficient * F * v``
+    (zero out of contact, growing with the load and the speed). ``normal_force`` [..., n] N, ``velocity``
+    [..., n, 2] m/s; the force on the tissue points along the tip's motion."""
+    load = np.maximum(np.asarray(normal_force, dtype=np.float64), 0.0)
+    return float(coefficient) * load[..., None] * np.asarray(velocity, dtype=np.float64)
 
 
 def sensor_reading(

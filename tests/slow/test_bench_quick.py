@@ -14,6 +14,12 @@ KEYS = (
     "sequence_head_max_abs_diff",
     "stream_fps_lite_pointnet_causal",
     "stream_fps_rpctcn_vgg16",
+    # the best stream's latency (arrival → force) beside its throughput, and the best without a pipeline
+    *(
+        f"stream_{what}_{name}"
+        for name in ("lite_pointnet_causal", "rpctcn_vgg16")
+        for what in ("fps_p99", "latency_ms", "latency_ms_p99", "latency_fps", "fps_sequential")
+    ),
     "vgg16_fraction_of_matmul_peak",
     "onnx_max_abs_diff",
 )
@@ -28,3 +34,8 @@ def test_quick_bench_writes_every_key(tmp_path):
     for key in KEYS:
         assert isinstance(result[key], float) and result[key] > 0, key
     assert result["sequence_head_max_abs_diff"] <= 1e-5 and result["onnx_max_abs_diff"] <= 1e-4
+    lite = result["streams"]["lite_pointnet_causal"]["configs"]
+    piped = [run for run in lite.values() if run.get("pipeline")]
+    # the same backends as the sequential stream they pipeline; only the stages' thread counts may move
+    # the kernels' sums (0.0 in the runs so far)
+    assert piped and all(run["difference_to_sequential"]["relative_to_spread"] <= 1e-3 for run in piped)

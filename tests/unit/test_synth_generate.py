@@ -36,7 +36,7 @@ def test_shapes_meta_and_force_convention() -> None:
     for r in recs:
         assert r.rgb.shape == (120, 224, 224, 3) and r.rgb.dtype == np.uint8
         assert r.depth.shape == (120, 151, 151) and r.depth.dtype == np.uint16
-        assert r.state.shape == (120, 6) and r.force.dtype == np.float32
+        assert r.state.shape == (120, 9) and r.force.dtype == np.float32
         assert {"view", "stiffness", "tool", "preset", "rgb_intrinsics"} <= set(r.meta)
         valid = r.depth[r.depth > 0]
         assert 0.0 < np.mean(r.depth == 0) < 0.25 and 550 < np.median(valid) < 900
@@ -125,3 +125,25 @@ def test_force_and_state_do_not_depend_on_the_image_size() -> None:
     large = generate_recordings("liver", n_recordings=2, frames=60, rgb_size=96, depth_size=64)
     for a, b in zip(small, large, strict=True):
         assert np.array_equal(a.force, b.force) and np.array_equal(a.state, b.state)
+
+
+def test_tangential_forces_come_from_contact_friction_shear_and_drag() -> None:
+    """x and y read the sensor's bias out of contact, and in contact they hold friction, shear and drag: bounded
+    by (mu + tilt + drag) times the normal force, and along the tip's motion while it slides."""
+    rec = generate_recordings(n_recordings=1, frames=300, rgb_size=32, depth_size=24, noise=False)[0]
+    bias = np.asarray(rec.meta["rest_bias"])
+    normal = bias[2] - rec.force[:, 2].astype(np.float64)
+    shear = rec.force[:, :2].astype(np.float64) - np.round(bias[:2] / 0.0125) * 0.0125
+    free = normal < 0.02
+    assert free.sum() > 20 and np.abs(shear[free]).max() <= 0.0125 + 1e-6  # no contact, no tangential force
+    touching = normal > 5.0
+    assert touching.sum() > 20 and np.abs(shear[touching]).max() > 0.5
+    tip_velocity = rec.state[:, 3:5].astype(np.float64)  # vx, vy of the tip (plate frame)
+    speed = np.linalg.norm(tip_velocity, axis=1)
+    moving = touching & (speed > 1e-3)
+    cos = np.einsum("ij,ij->i", shear[moving], tip_velocity[moving]) / (
+        np.linalg.norm(shear[moving], axis=1) * speed[moving] + 1e-12
+    )
+    assert (
+        np.median(cos) > 0.0
+    )  # friction and drag point along the motion (the tissue is dragged with the tip)
