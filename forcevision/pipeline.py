@@ -518,13 +518,14 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
     if best:
         state = safe_load(best, map_location=module.device)["state_dict"]
         module.load_state_dict(state)
+    angle_above_n = float(cfg.metrics.get("angle_above_n", 10.0))  # model.target=xyz: the angle's threshold
     results, rows = evaluate(
         evaluation_trainer(str(cfg.trainer.accelerator)),
         module,
         dm,
         parts.targets.max_abs_force,
         parts.targets.bin_width,
-        angle_above_n=float(cfg.metrics.get("angle_above_n", 10.0)),
+        angle_above_n=angle_above_n,
     )
 
     metrics: dict[str, Any] = dict(results)
@@ -532,10 +533,7 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
     if best and module.calibration is not None:
         store_calibration(Path(best), module.calibration)
     metrics["baselines"] = baselines(
-        dm,
-        parts.targets.max_abs_force,
-        parts.targets.bin_width,
-        angle_above_n=float(cfg.metrics.get("angle_above_n", 10.0)),
+        dm, parts.targets.max_abs_force, parts.targets.bin_width, angle_above_n=angle_above_n
     )
     metrics["pretrained"] = dict(module.provenance["pretrained"])
     if parts.finetune:
