@@ -376,26 +376,20 @@ def stream_comparison(
     difference to the first, and a pipelined one's to the sequential stream it pipelines (same backends:
     0 unless the thread counts change the kernels' sums). ``best`` names the highest throughput at the
     median, ``best_sequential`` the best without a pipeline; the latency is ``best``'s."""
-    runs: dict[str, dict[str, Any]] = {}
     sequential = {entry[0]: entry for entry in STREAM_CONFIGS[name]}
-    for label, precision, channels_last, onnx_slots in STREAM_CONFIGS[name]:
-        runs[label] = stream_rate(
-            model,
-            frames,
-            recording,
-            precision=precision,
-            channels_last=channels_last,
-            warmup=warmup,
-            onnx_slots=onnx_slots,
-        )
-    pipes = PIPELINE_CONFIGS.get(name, []) if pipelined else []
-    for label, base, ort_threads, pipeline in pipes:
+    plan: list[tuple[str, str | None, int | None, Mapping[str, Any] | None]] = [
+        (label, None, None, None) for label in sequential
+    ]  # (label, the sequential stream it pipelines, onnxruntime threads, PipelinedStream keywords)
+    for label, base, ort_threads, pipeline in PIPELINE_CONFIGS.get(name, []) if pipelined else []:
         if base not in sequential:
             raise ValueError(
                 f"PIPELINE_CONFIGS['{name}']: '{label}' pipelines '{base}', which is not one of "
                 f"STREAM_CONFIGS['{name}'] ({sorted(sequential)})"
             )
-        _, precision, channels_last, onnx_slots = sequential[base]
+        plan.append((label, base, ort_threads, pipeline))
+    runs: dict[str, dict[str, Any]] = {}
+    for label, base, ort_threads, pipeline in plan:
+        _, precision, channels_last, onnx_slots = sequential[base or label]
         runs[label] = stream_rate(
             model,
             frames,
@@ -407,8 +401,9 @@ def stream_comparison(
             pipeline=pipeline,
             ort_threads=ort_threads,
         )
-        runs[label]["pipelines"] = base
-        runs[label]["difference_to_sequential"] = difference_to(runs[base], runs[label])
+        if base is not None:
+            runs[label]["pipelines"] = base
+            runs[label]["difference_to_sequential"] = difference_to(runs[base], runs[label])
     reference = next(iter(runs.values()))
     for run in runs.values():
         run["difference_to_first"] = difference_to(reference, run)

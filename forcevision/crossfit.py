@@ -193,12 +193,11 @@ def _selection_callbacks(callbacks: Any, dirpath: Path) -> list[Any]:
 def _fresh_module(cfg: DictConfig, module: ForceLitModule) -> ForceLitModule:
     """An untrained copy of the main model: built from the same config under the same seed, its encoders
     frozen, with the main model's feature standardisers and target statistics."""
+    from forcevision.pipeline import estimator_seed
+
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
-    encoder_seed = cfg.get("encoder_seed")
     hparams = dict(module.hparams)
-    estimator = ForceEstimator(
-        **dict(hparams["model"]), seed=int(cfg.seed if encoder_seed is None else encoder_seed)
-    )
+    estimator = ForceEstimator(**dict(hparams["model"]), seed=estimator_seed(cfg))
     for encoder in estimator.encoders.values():
         set_frozen(encoder)
     estimator.standardisers.load_state_dict(module.estimator.standardisers.state_dict())
@@ -257,8 +256,9 @@ def calibration_rows(
     ``intervals.calibrate_on=val``; the K folds' out-of-fold rows for ``crossfit`` (the module docstring),
     also written to the run dir's out_of_fold.csv."""
     how, k = check_config(cfg)
+    n_val = int(sum(len(i) for _, i in dm.splits["val"]))
     if how == "val":
-        return [], {"calibrate_on": "val", "n_val": int(sum(len(i) for _, i in dm.splits["val"]))}
+        return [], {"calibrate_on": "val", "n_val": n_val}
     if dm.features is None:
         raise ValueError("intervals.calibrate_on=crossfit: the data module serves no cached features")
     split = dm.cfg.get("split")
@@ -286,6 +286,6 @@ def calibration_rows(
         "folds": k,
         "gap": gap,
         "n_out_of_fold": len(rows),
-        "n_val": int(sum(len(i) for _, i in dm.splits["val"])),
+        "n_val": n_val,
         "crossfit_s": round(time.perf_counter() - started, 2),
     }

@@ -49,6 +49,7 @@ __all__ = [
     "RESUME_MODES",
     "RunParts",
     "assemble",
+    "estimator_seed",
     "evaluate",
     "evaluation_trainer",
     "event_reports",
@@ -180,6 +181,12 @@ def _finetune(cfg: DictConfig, estimator: ForceEstimator, dm: ForceDataModule) -
     )
 
 
+def estimator_seed(cfg: DictConfig) -> int:
+    """The seed of the randomly initialised encoders and heads: ``encoder_seed``, or ``seed`` when it is null."""
+    encoder_seed = cfg.get("encoder_seed")
+    return int(cfg.seed if encoder_seed is None else encoder_seed)
+
+
 def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
     """Build every part of a training run from its resolved config (staged: fill the feature cache; with
     ``shard``, one rank of several, each encoding its share into the shared cache)."""
@@ -189,8 +196,7 @@ def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
     discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
     check_composition(cfg)  # unknown keys, impossible compositions: before any data is generated or encoded
     model_cfg = to_container(cfg.model)
-    encoder_seed = cfg.get("encoder_seed")
-    estimator = ForceEstimator(**model_cfg, seed=int(cfg.seed if encoder_seed is None else encoder_seed))
+    estimator = ForceEstimator(**model_cfg, seed=estimator_seed(cfg))
     data_cfg = to_container(cfg.data)
     data_cfg["points"] = {**(data_cfg.get("points") or {}), "displacement": estimator.points_displacement}
     quick = quick_check_targets(cfg.trainer.get("fast_dev_run"), int(data_cfg.get("batch_size", 32)))

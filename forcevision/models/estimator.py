@@ -258,21 +258,29 @@ class ForceEstimator(nn.Module):
                 f"forward_sequence: no features for encoder slot(s) {missing}; give {{slot: [B, L, D]}} "
                 f"for every slot of model.encoders ({sorted(self.encoders)})"
             )
-        fused = self.fusion(
-            {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
-        )
-        b, length, d = fused.shape
+        fused = self._fused_sequence(features)
         w = int(self.temporal.receptive_field)
-        if length < w:
+        if fused.shape[1] < w:
             raise ValueError(
                 f"forward_sequence: a sequence needs at least {w} frames (the head's receptive field), "
-                f"got {length}"
+                f"got {fused.shape[1]}"
             )
-        sequence = getattr(self.temporal, "forward_sequence", None)
+        return self._head_sequence(self.temporal, fused)
+
+    def _fused_sequence(self, features: Mapping[str, Tensor]) -> Tensor:
+        """Standardise and fuse raw features ``{slot: [B, L, D]}`` → ``[B, L, fusion.out_dim]``."""
+        return self.fusion({slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders})
+
+    def _head_sequence(self, head: nn.Module, fused: Tensor) -> Tensor:
+        """One head over every window of fused sequences ``[B, L, D]`` → ``[B, L − rf + 1]``: its own
+        ``forward_sequence`` (one pass) where it has one, else the head on each window."""
+        sequence = getattr(head, "forward_sequence", None)
         if callable(sequence):
             return sequence(fused)
+        b, length, d = fused.shape
+        w = int(self.temporal.receptive_field)
         windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2).reshape(b * (length - w + 1), w, d)
-        return self.temporal(windows).reshape(b, length - w + 1)
+        return head(windows).reshape(b, length - w + 1)
 
     def uncertainty_sequence(self, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
         """Raw features ``{slot: [B, L, D]}`` → each uncertainty head's normalised output for every target
@@ -285,16 +293,11 @@ class ForceEstimator(nn.Module):
         return self._extra_sequence(self.axis_heads, features)
 
     def _extra_sequence(self, heads: nn.ModuleDict, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
-        """The given extra heads over every window of the sequences, one fusion pass."""
+        """The given extra heads over every window of the sequences, one fusion pass for all of them."""
         if not heads:
             return {}
-        fused = self.fusion(
-            {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
-        )
-        b, length, d = fused.shape
-        w = int(self.temporal.receptive_field)
-        windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2).reshape(b * (length - w + 1), w, d)
-        return {k: h(windows).reshape(b, length - w + 1) for k, h in heads.items()}
+        fused = self._fused_sequence(features)
+        return {k: self._head_sequence(h, fused) for k, h in heads.items()}
 
     def forward(self, batch: Mapping[str, Tensor]) -> Tensor:
         """Raw frames (or cached ``features``) → normalised force per window."""
