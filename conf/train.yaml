@@ -81,7 +81,12 @@ intervals:           # split-conformal prediction intervals, calibrated on the v
   coverage: 0.9      # nominal share of frames inside; null → none. Wraps any head: ŷ ± q, or scaled by its σ
                      # (uncertainty=gaussian), or around its quantiles (uncertainty=quantile)
   scale: magnitude   # a point head's interval: none (ŷ ± q) | magnitude (ŷ ± q (1 + |ŷ| / s0), s0 = the
-                     # training forces' std: errors grow with the force)
+                     # training forces' std: errors grow with the force) | mondrian (ŷ ± q_bin: one
+                     # threshold per bin of |ŷ|, so the val and test mixes of rest and contact frames
+                     # need not match; not the default: on the synthetic liver, contact_tcn, fresh seeds
+                     # 5–7, it covered 0.945 ± 0.019 of test, the val block's presses set a wide contact bin)
+  bins: null         # mondrian: |ŷ| bin edges (N); null → one edge, the rest / contact split of the
+                     # training forces (Otsu on log(1 + |F|), forcevision/intervals.py: otsu_edge)
   calibrate_on: val  # val | crossfit: also the training split's out-of-fold residuals, from `folds` head-only
                      # models, each trained without one contiguous block of every recording (staged runs only;
                      # folds + 1 head trainings; forcevision/crossfit.py). Not the default: on the synthetic

@@ -30,6 +30,7 @@ BUILTIN_MODULES = (
     "forcevision.models.encoders.depth_cnn",
     "forcevision.models.encoders.state",
     "forcevision.models.encoders.indentation",
+    "forcevision.models.encoders.deformation_histogram",
     "forcevision.models.fusion.concat",
     "forcevision.models.fusion.attention",
     "forcevision.models.fusion.products",

@@ -8,6 +8,10 @@ ceil((n + 1)(1 - alpha)) / n empirical quantile of the scores. It wraps any head
 - ``absolute``: s = |y - ŷ|, interval ŷ ± q (any point head);
 - ``magnitude``: s = |y - ŷ| / (1 + |ŷ| / s0), interval ŷ ± q (1 + |ŷ| / s0) (any point head; errors grow
   with the force, and a val block of large presses then no longer widens the interval at rest);
+- ``mondrian``: s = |y - ŷ| with one threshold per bin of the predicted |ŷ| (Mondrian, class-conditional
+  conformal, Vovk et al. 2003), interval ŷ ± q_bin (any point head). The bin edges come from the training
+  forces alone (:func:`otsu_edge`: the rest / contact split of log(1 + |F|)), so a test block that holds
+  another mix of rest and contact frames than the val block no longer moves the coverage;
 - ``scaled``: s = |y - ŷ| / σ̂ with a head's predicted scale σ̂ (a Gaussian head), interval ŷ ± q σ̂;
 - ``quantile``: s = max(lo - y, y - hi) for a head's quantiles (conformalised quantile regression,
   Romano et al. 2019), interval [lo - q, hi + q].
@@ -27,9 +31,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["KINDS", "Conformal", "calibrate_rows", "conformal_quantile", "interval_metrics"]
+__all__ = [
+    "KINDS",
+    "Conformal",
+    "calibrate_rows",
+    "conformal_quantile",
+    "interval_metrics",
+    "otsu_edge",
+]
 
-KINDS = ("absolute", "magnitude", "scaled", "quantile")
+KINDS = ("absolute", "magnitude", "mondrian", "scaled", "quantile")
 
 
 def conformal_quantile(scores: np.ndarray, alpha: float) -> float:
@@ -44,6 +55,31 @@ def conformal_quantile(scores: np.ndarray, alpha: float) -> float:
     return float("inf") if rank > n or n == 0 else float(scores[rank - 1])
 
 
+def otsu_edge(forces: np.ndarray) -> float:
+    """The force (N) that best splits |forces| into two classes (rest and contact): Otsu's threshold, the
+    1-D two-means split minimising the within-class variance, taken on log(1 + |F|) (the rest forces of a
+    few newtons and the presses of tens are then comparable spreads). No constant to tune."""
+    x = np.sort(np.log1p(np.abs(np.asarray(forces, np.float64).ravel())))
+    if len(x) < 2 or not np.all(np.isfinite(x)) or x[0] == x[-1]:
+        raise ValueError("otsu_edge: needs at least two distinct finite training forces")
+    n = np.arange(1, len(x))  # split after the n-th smallest: classes x[:n] and x[n:]
+    total, total_sq = np.cumsum(x), np.cumsum(x * x)
+    within = (total_sq[:-1] - total[:-1] ** 2 / n) + (
+        (total_sq[-1] - total_sq[:-1]) - (total[-1] - total[:-1]) ** 2 / (len(x) - n)
+    )
+    within[x[1:] == x[:-1]] = np.inf  # a split between equal values is no split
+    i = int(np.argmin(within))
+    return float(np.expm1(0.5 * (x[i] + x[i + 1])))
+
+
+_BIN_FIELDS = ("bin_edges", "bin_q", "bin_n")
+
+
+def _bins(prediction: np.ndarray, edges: Sequence[float]) -> np.ndarray:
+    """The Mondrian bin of each prediction: the number of ``edges`` at or below |ŷ|."""
+    return np.digitize(np.abs(np.asarray(prediction, np.float64)), np.asarray(edges, np.float64))
+
+
 @dataclass(frozen=True)
 class Conformal:
     """A fitted split-conformal calibration: ``kind``, the nominal ``coverage`` and the threshold ``q``."""
@@ -54,6 +90,11 @@ class Conformal:
     n_calibration: int
     #: kind ``magnitude``: the force scale s0 (N) of the score |y − ŷ| / (1 + |ŷ| / s0)
     magnitude_n: float | None = None
+    #: kind ``mondrian``: the |ŷ| edges (N, ascending) of the bins and each bin's threshold and frame count;
+    #: a bin with too few calibration frames for its own threshold takes the pooled ``q``
+    bin_edges: tuple[float, ...] | None = None
+    bin_q: tuple[float, ...] | None = None
+    bin_n: tuple[int, ...] | None = None
 
     @classmethod
     def fit(
@@ -65,9 +106,11 @@ class Conformal:
         lower: np.ndarray | None = None,
         upper: np.ndarray | None = None,
         magnitude_n: float | None = None,
+        bin_edges: Sequence[float] | None = None,
     ) -> Conformal:
         """Calibrate on held-out frames; the kind follows from what the head gives (scale, quantiles, or
-        neither: then ``magnitude_n`` s0 > 0 widens the interval with the predicted force, 1 + |ŷ| / s0)."""
+        neither: then ``magnitude_n`` s0 > 0 widens the interval with the predicted force, 1 + |ŷ| / s0, or
+        ``bin_edges`` (N) give one threshold per bin of |ŷ|)."""
         y, yhat = np.asarray(reference, np.float64), np.asarray(prediction, np.float64)
         if y.shape != yhat.shape:
             raise ValueError(f"Conformal.fit: reference {y.shape} and prediction {yhat.shape} differ")
@@ -79,6 +122,8 @@ class Conformal:
             if not magnitude_n > 0:
                 raise ValueError(f"intervals.magnitude_n must be a positive force (N), got {magnitude_n}")
             kind, scores = "magnitude", np.abs(y - yhat) / (1.0 + np.abs(yhat) / magnitude_n)
+        elif bin_edges is not None:
+            return cls._fit_mondrian(y, yhat, coverage, bin_edges)
         else:
             kind, scores = "absolute", np.abs(y - yhat)
         q = conformal_quantile(scores, 1.0 - coverage)
@@ -88,6 +133,28 @@ class Conformal:
             q=q,
             n_calibration=int(len(y)),
             magnitude_n=None if kind != "magnitude" else float(magnitude_n),
+        )
+
+    @classmethod
+    def _fit_mondrian(
+        cls, y: np.ndarray, yhat: np.ndarray, coverage: float, bin_edges: Sequence[float]
+    ) -> Conformal:
+        """Kind ``mondrian``: the split-conformal threshold of |y − ŷ| within each bin of |ŷ| (the pooled
+        threshold for a bin with too few frames for its own)."""
+        edges = tuple(float(e) for e in bin_edges)
+        if not edges or not np.all(np.isfinite(edges)) or np.any(np.diff(edges) <= 0):
+            raise ValueError(f"intervals.bins: edges must be finite, ascending forces (N), got {list(edges)}")
+        scores, bins = np.abs(y - yhat), _bins(yhat, edges)
+        pooled = conformal_quantile(scores, 1.0 - coverage)
+        per_bin = [conformal_quantile(scores[bins == b], 1.0 - coverage) for b in range(len(edges) + 1)]
+        return cls(
+            kind="mondrian",
+            coverage=float(coverage),
+            q=pooled,
+            n_calibration=int(len(y)),
+            bin_edges=edges,
+            bin_q=tuple(pooled if math.isinf(t) else t for t in per_bin),
+            bin_n=tuple(int(np.sum(bins == b)) for b in range(len(edges) + 1)),
         )
 
     def interval(
@@ -113,11 +180,18 @@ class Conformal:
         if self.kind == "magnitude":
             half = self.q * (1.0 + np.abs(yhat) / float(self.magnitude_n))
             return yhat - half, yhat + half
+        if self.kind == "mondrian":
+            half = np.asarray(self.bin_q, np.float64)[_bins(yhat, self.bin_edges or ())]
+            return yhat - half, yhat + half
         return yhat - self.q, yhat + self.q
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain values (for metrics.json and the checkpoint's hyper-parameters)."""
-        return asdict(self)
+        """Plain values (for metrics.json and the checkpoint's hyper-parameters; tuples as lists, and the bin
+        fields only for kind ``mondrian``)."""
+        values = asdict(self)
+        if self.kind != "mondrian":
+            return {k: v for k, v in values.items() if k not in _BIN_FIELDS}
+        return {k: list(v) if k in _BIN_FIELDS else v for k, v in values.items()}
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> Conformal:
@@ -127,13 +201,26 @@ class Conformal:
                 f"intervals: unknown calibration kind {values.get('kind')!r}; valid: {', '.join(KINDS)}"
             )
         magnitude = values.get("magnitude_n")
-        return cls(
+
+        def floats(key: str, kind: type = float) -> tuple | None:
+            got = values.get(key)
+            return None if got is None else tuple(kind(v) for v in got)
+
+        fitted = cls(
             str(values["kind"]),
             float(values["coverage"]),
             float(values["q"]),
             int(values["n_calibration"]),
             None if magnitude is None else float(magnitude),
+            floats("bin_edges"),
+            floats("bin_q"),
+            floats("bin_n", int),
         )
+        if fitted.kind == "mondrian" and (
+            fitted.bin_edges is None or len(fitted.bin_q or ()) != len(fitted.bin_edges) + 1
+        ):
+            raise ValueError("intervals: a mondrian calibration needs bin_edges and one bin_q per bin")
+        return fitted
 
 
 def interval_metrics(reference: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> dict[str, float]:
@@ -156,10 +243,12 @@ def calibrate_rows(
     calibration_split: str = "val",
     magnitude_n: float | None = None,
     extra: Sequence[Mapping[str, Any]] = (),
+    bin_edges: Sequence[float] | None = None,
 ) -> tuple[Conformal | None, dict[str, dict[str, float]]]:
     """Calibrate on the ``calibration_split`` rows of prediction rows (split, reference, prediction and,
     where the head gives them, scale or lower/upper) pooled with the ``extra`` calibration rows (cross-fitted
-    out-of-fold predictions, forcevision/crossfit.py); write ``lower``/``upper`` into every row of ``rows``;
+    out-of-fold predictions, forcevision/crossfit.py), with ``magnitude_n`` or ``bin_edges`` as in
+    :meth:`Conformal.fit`; write ``lower``/``upper`` into every row of ``rows``;
     return the calibration and each split's coverage and width (None and {} when there is nothing to
     calibrate on)."""
 
@@ -179,6 +268,7 @@ def calibrate_rows(
         lower=column(calib, "lower_raw"),
         upper=column(calib, "upper_raw"),
         magnitude_n=magnitude_n,
+        bin_edges=bin_edges,
     )
     report: dict[str, dict[str, float]] = {}
     for split in dict.fromkeys(r["split"] for r in rows):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -338,6 +338,21 @@ def _check_scored_once(
         )
 
 
+def interval_bins(bins: Any, dm: ForceDataModule) -> list[float]:
+    """``intervals.scale=mondrian``'s |ŷ| bin edges (N): ``intervals.bins`` as given, or for null the
+    rest / contact split of the training targets (:func:`forcevision.intervals.otsu_edge`, no val or test
+    frame read)."""
+    from forcevision.intervals import otsu_edge
+
+    if bins is None:
+        return [otsu_edge(dm.targets("train"))]
+    if isinstance(bins, (str, bytes)) or not isinstance(bins, Sequence) or not len(bins):
+        raise ValueError(
+            f"intervals.bins: null (the training forces' split) or a list of forces (N), got {bins!r}"
+        )
+    return [float(b) for b in bins]
+
+
 def event_reports(
     cfg: DictConfig,
     rows: list[dict[str, Any]],
@@ -357,13 +372,16 @@ def event_reports(
     coverage = intervals.get("coverage")
     if coverage is not None:
         scale = str(intervals.get("scale", "none"))
-        if scale not in ("none", "magnitude"):
-            raise ValueError(f"intervals.scale: unknown '{scale}'; valid: none, magnitude")
+        if scale not in ("none", "magnitude", "mondrian"):
+            raise ValueError(f"intervals.scale: unknown '{scale}'; valid: none, magnitude, mondrian")
         # magnitude: s0 = the training targets' std, a force scale fixed by the training data alone
         magnitude = max(float(np.std(dm.targets("train"))), 1e-6) if scale == "magnitude" else None
+        edges = interval_bins(intervals.get("bins"), dm) if scale == "mondrian" else None
         # intervals.calibrate_on=crossfit: the training split's out-of-fold rows join val's (crossfit.py)
         extra, how = calibration_rows(cfg, module, dm)
-        calibration, per_split = calibrate_rows(rows, float(coverage), magnitude_n=magnitude, extra=extra)
+        calibration, per_split = calibrate_rows(
+            rows, float(coverage), magnitude_n=magnitude, extra=extra, bin_edges=edges
+        )
         if calibration is not None:
             out["intervals"] = {**calibration.to_dict(), **how, **per_split}
             module.calibration = calibration.to_dict()  # saved with the checkpoint for predict and stream

@@ -49,6 +49,27 @@ def test_concat_names_missing_and_extra_slots() -> None:
         fusion({"rgb": torch.zeros(1, 2, 4), "points": torch.zeros(1, 3, 2)})
 
 
+def test_concat_slot_dropout_zeroes_whole_windows_of_a_slot_while_training_only() -> None:
+    fusion = _build({"name": "concat", "slot_dropout": 0.5}, {"rgb": 4, "points": 2})
+    feats = {slot: torch.ones(4000, 3, d) for slot, d in {"rgb": 4, "points": 2}.items()}
+    torch.manual_seed(1)
+    out = fusion.train()(feats)
+    rgb_kept, points_kept = out[..., 0, 0] > 0, out[..., 0, 4] > 0
+    for kept, x in ((rgb_kept, out[..., :4]), (points_kept, out[..., 4:])):
+        # a dropped slot is zero over its whole window and every feature, a kept one untouched (no rescale)
+        assert torch.equal(x[kept], torch.ones_like(x[kept])) and torch.count_nonzero(x[~kept]) == 0
+    assert bool((rgb_kept | points_kept).all())  # never every slot of a sample at once
+    # each slot dropped alone a quarter of the time, the last quarter rescued to one slot at random
+    assert (~rgb_kept).float().mean().item() == pytest.approx(0.375, abs=0.03)
+    assert (~points_kept).float().mean().item() == pytest.approx(0.375, abs=0.03)
+    assert torch.equal(fusion.eval()(feats), torch.ones(4000, 3, 6))
+
+
+def test_concat_slot_dropout_must_be_a_probability_below_one() -> None:
+    with pytest.raises(ValueError, match="slot_dropout"):
+        _build({"name": "concat", "slot_dropout": 1.0}, {"rgb": 1, "points": 1})
+
+
 def test_in_dims_is_injected_not_configurable() -> None:
     with pytest.raises(ComponentConfigError, match="derived by forcevision"):
         _build({"name": "concat", "in_dims": {"rgb": 1}}, {"rgb": 1})

@@ -61,13 +61,32 @@ class Concat(Fusion):
     The estimator passes ``in_dims`` in config order (``rgb`` before ``points``), so the default
     model's feature is ``[vgg(4096) | pointnet(512)]`` as in the paper. The order of the *features*
     dict at call time does not matter; its keys must equal the ``in_dims`` keys.
+
+    ``slot_dropout`` (modality dropout, ModDrop): while training, each sample's whole window of a slot is
+    zeroed with this probability (the standardised features' training mean), never every slot of a sample
+    at once, so the head cannot lean on one modality alone; evaluation sees every slot.
     """
 
-    def __init__(self, in_dims: dict[str, int]) -> None:
+    def __init__(self, in_dims: dict[str, int], slot_dropout: float = 0.0) -> None:
         super().__init__()
         self.in_dims = check_in_dims(in_dims, "concat")
         self.out_dim = sum(self.in_dims.values())
+        if not 0.0 <= float(slot_dropout) < 1.0:
+            raise ValueError(f"concat: slot_dropout must be in [0, 1), got {slot_dropout!r}")
+        self.slot_dropout = float(slot_dropout)
 
     def forward(self, features: dict[str, Tensor]) -> Tensor:
         """``{slot: [B, T, D_slot]} → [B, T, Σ D_slot]``."""
-        return torch.cat(check_features(features, self.in_dims, "concat"), dim=-1)
+        parts = check_features(features, self.in_dims, "concat")
+        if self.training and self.slot_dropout > 0.0 and len(parts) > 1:
+            parts = self._drop_slots(parts)
+        return torch.cat(parts, dim=-1)
+
+    def _drop_slots(self, parts: list[Tensor]) -> list[Tensor]:
+        """Zero whole slots per sample with probability ``slot_dropout``, keeping at least one slot."""
+        batch = parts[0].shape[0]
+        keep = torch.rand(batch, len(parts), device=parts[0].device) >= self.slot_dropout
+        none_kept = ~keep.any(dim=1)
+        rescue = torch.randint(len(parts), (batch,), device=parts[0].device)
+        keep[none_kept, rescue[none_kept]] = True
+        return [x * keep[:, i, None, None].to(x.dtype) for i, x in enumerate(parts)]

@@ -1,0 +1,19 @@
+# @package _global_
+# Table 1 of the paper with the depth slot as a deformation histogram (depth − rest depth, no place, no weights) and EfficientNet-Lite0
+# in the image slot, synthetic phantom: single-frame RGB, RGB-TCN, DH-TCN, RDH-TCN × seeds, one multirun.
+#   python -m forcevision.ablation sweep=ablation_lite_deformation_phantom    (one data.margin for every job, from the heads it trains)
+defaults:
+  - override /data: synthetic_phantom
+
+task_name: ablation_lite_deformation_phantom
+encoder_seed: 0      # one random backbone for every seed (as pretrained weights would be): seeds vary the head
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      model: single_frame_rgb_lite,rgb_tcn_lite,dh_tcn,rdhtcn_lite
+      seed: 0,1,2
+  callbacks:
+    results_table:
+      _target_: forcevision.ablation.ResultsTable
