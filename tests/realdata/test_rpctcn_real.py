@@ -1,5 +1,5 @@
 """Real data: staged RPC-TCN with the pretrained EfficientNet-Lite0 image slot on the shared liver sample,
-blocked split, over three seeds.
+blocked split: seed 0 in the default suite, seeds 0–2 in the slow one (`make test-slow`).
 
 Since issue 10 (training randomness starts from the seed after assembly, and no test curve draws from the
 RNG during training) seeds 0 / 1 / 2 / 3 score 5.519 / 5.634 / 6.541 / 5.278 N against the median's
@@ -25,10 +25,21 @@ SEEDS = (0, 1, 2)
 
 
 def test_staged_rpctcn_lite_on_the_held_out_block(tmp_path):
+    """Seed 0 in the default suite (the feature extraction is most of its time)."""
+    check_seeds(tmp_path, SEEDS[:1])
+
+
+@pytest.mark.slow
+def test_staged_rpctcn_lite_on_the_held_out_block_over_seeds(tmp_path):
+    check_seeds(tmp_path, SEEDS)
+
+
+def check_seeds(tmp_path, seeds: tuple[int, ...]) -> None:
+    """Train each seed on the real sample's blocked split; assert the split and the nearest-frame margin."""
     from forcevision.train import run
 
     results = []
-    for seed in SEEDS:
+    for seed in seeds:
         out = tmp_path / f"seed{seed}"
         metrics = run(
             compose_train(
@@ -59,7 +70,7 @@ def test_staged_rpctcn_lite_on_the_held_out_block(tmp_path):
     median = results[0]["baselines"]["median"]["test"]["mae"]
     nearest = results[0]["baselines"]["nearest_frame"]["test"]["mae"]
     print(
-        f"real sample, blocked test block, seeds {SEEDS}: RPC-TCN-lite MAE "
+        f"real sample, blocked test block, seeds {seeds}: RPC-TCN-lite MAE "
         f"{' / '.join(f'{m:.3f}' for m in model)} N; median baseline {median:.3f} N, "
         f"nearest-frame baseline {nearest:.3f} N"
     )
