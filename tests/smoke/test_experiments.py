@@ -6,13 +6,28 @@ import json
 from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
 from forcevision.train import run
 
-EXPERIMENTS = sorted(
-    p.stem for p in (Path(__file__).resolve().parents[2] / "conf" / "experiment").glob("*.yaml")
-)
+EXPERIMENT_DIR = Path(__file__).resolve().parents[2] / "conf" / "experiment"
+EXPERIMENTS = sorted(p.stem for p in EXPERIMENT_DIR.glob("*.yaml"))
 SPLIT_KEYS = {"mae", "rmse", "percent_of_max", "pearson_r", "per_bin", "n"}
+
+
+def sweep_params(experiment: str) -> dict[str, list[str]]:
+    """A multirun experiment's sweeper params as lists of values ({} for a single-run experiment)."""
+    node = OmegaConf.load(EXPERIMENT_DIR / f"{experiment}.yaml")
+    if OmegaConf.select(node, "hydra.mode") != "MULTIRUN":
+        return {}
+    params = OmegaConf.select(node, "hydra.sweeper.params") or {}
+    return {str(k): [v.strip() for v in str(vals).split(",")] for k, vals in params.items()}
+
+
+SWEEPS = [e for e in EXPERIMENTS if sweep_params(e)]
+# a sweep's jobs are the single-run compositions, each run by its own experiment here: in the default suite
+# every job of a sweep is composed and checked (fast), its fast_dev_run is in the slow suite
+RUNS = [pytest.param(e, marks=pytest.mark.slow) if e in SWEEPS else e for e in EXPERIMENTS]
 
 
 def test_there_are_experiments():
@@ -20,7 +35,20 @@ def test_there_are_experiments():
     assert {e.replace("_liver", "_phantom") for e in EXPERIMENTS if e.endswith("_liver")} <= set(EXPERIMENTS)
 
 
-@pytest.mark.parametrize("experiment", EXPERIMENTS)
+@pytest.mark.parametrize("experiment", SWEEPS)
+def test_every_model_of_a_sweep_composes_and_passes_the_checks(experiment, compose):
+    from forcevision.validation import check_composition
+
+    params = sweep_params(experiment)
+    assert params.get("model"), f"{experiment}: a sweep over models"
+    others = [f"{key}={values[0]}" for key, values in params.items() if key != "model"]
+    for model in params["model"]:
+        cfg = compose([f"experiment={experiment}", f"model={model}", *others, "debug=fast", "logger=csv"])
+        check_composition(cfg)
+        assert cfg.hydra.mode.name == "MULTIRUN" and cfg.model.encoders
+
+
+@pytest.mark.parametrize("experiment", RUNS)
 def test_experiment_fast_dev_run(experiment, compose, tmp_path):
     cfg = compose([f"experiment={experiment}", "debug=fast", "logger=csv"])
     assert cfg.trainer.accelerator == "cpu" and cfg.trainer.fast_dev_run
