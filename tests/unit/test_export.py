@@ -193,6 +193,30 @@ def test_rgb_timm_encoder_with_antialiased_resize_and_lstm_head(tmp_path):
         export_checkpoint(ckpt, tmp_path / "opset17", opset=17, shapes={"rgb": [3, 48, 48]}, check=False)
 
 
+def test_deformation_histogram_exports_and_matches_torch(tmp_path):
+    """The histogram's linear binning (element-wise ops and a sum) is a plain ONNX graph."""
+    model = {
+        "encoders": {"deformation": {"name": "deformation_histogram"}},
+        "fusion": {"name": "concat"},
+        "temporal": {"name": "tcn", "window": 15},
+    }
+    ckpt = tmp_path / "dh.ckpt"
+    module = save_checkpoint(ckpt, model)
+    manifest = export_checkpoint(
+        ckpt, tmp_path / "onnx", shapes={"deformation": [2, 24, 24]}, runs=1, threads=1
+    )
+    assert manifest["slots"]["deformation"]["onnx_max_abs_diff"] <= TOL
+    backend = OnnxBackend(tmp_path / "onnx", threads=1)
+    g = torch.Generator().manual_seed(2)
+    disp = torch.randn(30, 1, 24, 24, generator=g) * 0.01  # metres: ±1 cm, across the bins
+    frames = torch.cat([disp, (torch.rand(30, 1, 24, 24, generator=g) > 0.2).float()], dim=1)
+    features = backend.encode("deformation", frames)
+    with torch.no_grad():
+        assert (features - module.estimator.encoders["deformation"](frames)).abs().max() <= 1e-6
+        force = backend.head({"deformation": features.reshape(2, 15, -1)})
+        assert (force - module({"deformation": frames.reshape(2, 15, 2, 24, 24)})).abs().max() <= TOL
+
+
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")  # the TorchScript exporter's notice
 def test_nanmedian_graph_matches_torch_on_even_counts_and_empty_rows(tmp_path):
     class Median(torch.nn.Module):

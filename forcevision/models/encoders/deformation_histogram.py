@@ -29,19 +29,18 @@ def soft_histogram(values: Tensor, valid: Tensor, centres: Tensor) -> Tensor:
 
     Linear (triangular) binning between neighbouring ``centres`` (ascending): a value between two centres
     splits its unit weight between them by distance, values beyond the ends count in the end bins. Each row
-    sums to 1 (0 for a frame without a valid value). Differentiable in ``values``.
+    sums to 1 (0 for a frame without a valid value). Differentiable in ``values``; element-wise ops and a sum
+    only, so it exports to ONNX.
     """
-    k = centres.numel()
-    v = values.clamp(centres[0], centres[-1])
-    upper = torch.searchsorted(centres, v.contiguous(), right=False).clamp(1, k - 1)
-    lower = upper - 1
-    left, right = centres[lower], centres[upper]
-    w_upper = (v - left) / (right - left)
-    weight = valid.to(v.dtype)
-    hist = torch.zeros(v.shape[0], k, dtype=v.dtype, device=v.device)
-    hist.scatter_add_(1, lower, (1.0 - w_upper) * weight)
-    hist.scatter_add_(1, upper, w_upper * weight)
-    return hist / weight.sum(dim=1, keepdim=True).clamp_min(1.0)
+    v = values.clamp(centres[0], centres[-1]).unsqueeze(-1)  # [N, P, 1]
+    gaps = centres[1:] - centres[:-1]
+    ones = torch.ones_like(centres[:1])
+    below = torch.cat([ones, gaps])  # distance to the left neighbour (the first centre has none below it)
+    above = torch.cat([gaps, ones])  # distance to the right neighbour
+    offset = v - centres  # [N, P, K]
+    weight = torch.where(offset < 0, 1.0 + offset / below, 1.0 - offset / above).clamp(0.0, 1.0)
+    mask = valid.to(v.dtype).unsqueeze(-1)
+    return (weight * mask).sum(dim=1) / mask.sum(dim=1).clamp_min(1.0)
 
 
 @ENCODERS.register("deformation_histogram")
