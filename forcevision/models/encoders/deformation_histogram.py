@@ -32,15 +32,17 @@ def soft_histogram(values: Tensor, valid: Tensor, centres: Tensor) -> Tensor:
     sums to 1 (0 for a frame without a valid value). Differentiable in ``values``; element-wise ops and a sum
     only, so it exports to ONNX.
     """
-    v = values.clamp(centres[0], centres[-1]).unsqueeze(-1)  # [N, P, 1]
-    gaps = centres[1:] - centres[:-1]
-    ones = torch.ones_like(centres[:1])
-    below = torch.cat([ones, gaps])  # distance to the left neighbour (the first centre has none below it)
-    above = torch.cat([gaps, ones])  # distance to the right neighbour
-    offset = v - centres  # [N, P, K]
-    weight = torch.where(offset < 0, 1.0 + offset / below, 1.0 - offset / above).clamp(0.0, 1.0)
-    mask = valid.to(v.dtype).unsqueeze(-1)
-    return (weight * mask).sum(dim=1) / mask.sum(dim=1).clamp_min(1.0)
+    v = values.clamp(centres[0], centres[-1])
+    mask = valid.to(v.dtype)
+    k = centres.shape[0]
+    columns = []
+    for i in range(k):  # one [N, P] pass per bin: memory stays at the frame's size, whatever the resolution
+        offset = v - centres[i]
+        rising = 1.0 + offset / (centres[i] - centres[i - 1]) if i > 0 else torch.ones_like(v)
+        falling = 1.0 - offset / (centres[i + 1] - centres[i]) if i < k - 1 else torch.ones_like(v)
+        weight = torch.where(offset < 0, rising, falling).clamp(0.0, 1.0)
+        columns.append((weight * mask).sum(dim=1))
+    return torch.stack(columns, dim=1) / mask.sum(dim=1, keepdim=True).clamp_min(1.0)
 
 
 @ENCODERS.register("deformation_histogram")
