@@ -3,6 +3,7 @@ per frame and slot, clear errors for what a frame or the predictor lacks, and th
 
 from __future__ import annotations
 
+import copy
 import csv
 
 import lightning as L
@@ -13,6 +14,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from forcevision.data.datasets import WindowDataset, collate_windows
+from forcevision.data.deformation import estimate_rest_depth
 from forcevision.data.store import write_store
 from forcevision.data.windows import WindowSpec
 from forcevision.inference import InferenceBackend, TorchBackend, frame_to_inputs, recording_features
@@ -108,6 +110,28 @@ def test_stream_equals_offline_sequence_and_per_window_module(head: str, lookahe
             window_frames += batch["frame"].tolist()
     assert window_frames == frames
     torch.testing.assert_close(streamed, torch.cat(windows), rtol=0, atol=1e-5)
+
+
+def test_deformation_histogram_streams_like_the_window_module(recording) -> None:
+    """A rest-depth input (the histogram of depth − rest depth) streams the per-window module's forces."""
+    rec = copy.copy(recording)
+    rec.rest_depth = estimate_rest_depth(rec.depth)
+    module = _module(TCN, {"deformation": {"name": "deformation_histogram"}, "state": {"name": "state"}})
+    backend = TorchBackend(module)
+    predictor = StreamingPredictor(
+        backend, depth_scale=rec.depth_scale, meta=rec.meta, rest_depth=rec.rest_depth
+    )
+    streamed = torch.tensor([p.force for p in _stream(predictor, rec)[14:]])
+    spec = WindowSpec(backend.lookbehind, backend.lookahead)
+    dataset = WindowDataset(
+        [rec], [(0, spec.targets(len(rec)))], spec, module.estimator.input_keys, backend.points
+    )
+    with torch.no_grad():
+        windows = torch.cat(
+            [module(b) for b in DataLoader(dataset, batch_size=8, collate_fn=collate_windows)]
+        )
+    assert len(streamed) == len(windows) == 26
+    torch.testing.assert_close(streamed, windows, rtol=0, atol=1e-5)
 
 
 def test_reset_starts_a_new_stream(recording) -> None:
