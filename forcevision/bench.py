@@ -55,6 +55,12 @@ LITE_POINTNET_CAUSAL = {
     "fusion": {"name": "concat"},
     "temporal": {"name": "tcn", "window": 15, "causal": True},
 }
+#: the vision-only composition below the median on held-out blocks, causal: depth − rest depth histogram → TCN
+DH_TCN_CAUSAL = {
+    "encoders": {"deformation": {"name": "deformation_histogram"}},
+    "fusion": {"name": "concat"},
+    "temporal": {"name": "tcn", "window": 15, "causal": True},
+}
 SHARED_SAMPLE = Path("../shared/data/gao2018-liver-1-1")
 START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 
@@ -169,8 +175,9 @@ def _decode(frame: Mapping[str, str]) -> dict[str, np.ndarray]:
     return {"rgb": cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), "depth": depth}
 
 
-def _onnx_export(module: Any, directory: Path) -> Path:
-    """Export an (untrained) module's encoders and head to ONNX under ``directory``; the export folder."""
+def _onnx_export(module: Any, directory: Path, depth_hw: Sequence[int] = (151, 151)) -> Path:
+    """Export an (untrained) module's encoders and head to ONNX under ``directory`` (depth frames of
+    ``depth_hw``); the export folder."""
     import lightning as L
 
     from forcevision.export import export_checkpoint
@@ -182,7 +189,10 @@ def _onnx_export(module: Any, directory: Path) -> Path:
     ckpt = directory / "model.ckpt"
     trainer.save_checkpoint(ckpt)
     export_checkpoint(
-        ckpt, directory / "onnx", check=False, shapes={"rgb": [3, 224, 224], "depth": [151, 151]}
+        ckpt,
+        directory / "onnx",
+        check=False,
+        shapes={"rgb": [3, 224, 224], "depth": list(depth_hw), "deformation": [2, *depth_hw]},
     )
     return directory / "onnx"
 
@@ -231,6 +241,7 @@ def stream_rate(
     onnx_slots: Sequence[str] = (),
     pipeline: Mapping[str, Any] | None = None,
     ort_threads: int | None = None,
+    rest_depth: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """All-in streaming rate: for every frame, decode its PNGs and ``push`` it (points, encoders, head).
 
@@ -241,7 +252,7 @@ def stream_rate(
     it takes them; None: the sequential ``StreamingPredictor``, decode then push, one after the other.
     Returns :func:`stream_timing` over the outputs of frames from ``warmup`` on, the wait (lookahead
     frames) and the forces (to compare configurations). On a GPU each push ends in a host copy of the
-    force, so the time includes the synchronisation.
+    force, so the time includes the synchronisation. ``rest_depth``: for compositions that read one.
     """
     from forcevision.inference import TorchBackend, onnx_where_asked
     from forcevision.stream import StreamingPredictor
@@ -257,11 +268,11 @@ def stream_rate(
         if onnx_slots:
             from forcevision.export import OnnxBackend
 
-            export = _onnx_export(_module(model), Path(tmp))
+            export = _onnx_export(_module(model), Path(tmp), depth_hw=recording.depth.shape[1:])
             backend = onnx_where_asked(backend, OnnxBackend(export, threads=ort_threads), onnx_slots)
         lookahead = int(backend.lookahead)
         if pipeline is None:
-            predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics)
+            predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics, rest_depth=rest_depth)
             for i, frame in enumerate(frames):
                 start = time.perf_counter()
                 out = predictor.push(_decode(frame))
@@ -274,7 +285,11 @@ def stream_rate(
                         compute.append((end - start) * 1e3)
         else:
             with PipelinedStream(
-                backend, decode=_decode, intrinsics=recording.intrinsics, **dict(pipeline)
+                backend,
+                decode=_decode,
+                intrinsics=recording.intrinsics,
+                rest_depth=rest_depth,
+                **dict(pipeline),
             ) as stream:
                 for out in stream.run(frames):
                     forces.append(out.force)
@@ -316,6 +331,10 @@ STREAM_CONFIGS: dict[str, list[tuple[str, dict[str, str], bool, tuple[str, ...]]
     "rpctcn_vgg16": [
         ("torch VGG16 bf16", {"rgb": "bf16"}, True, ()),
         ("torch VGG16 bf16, PointNet bf16", {"rgb": "bf16", "points": "bf16"}, True, ()),
+    ],
+    "dh_tcn_causal": [
+        ("torch fp32", {}, False, ()),
+        ("onnxruntime fp32", {}, False, ("deformation", "head")),
     ],
 }
 
@@ -370,6 +389,7 @@ def stream_comparison(
     recording: Any,
     warmup: int,
     pipelined: bool = True,
+    rest_depth: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Every configuration of :data:`STREAM_CONFIGS` ``[name]`` and (``pipelined``) of
     :data:`PIPELINE_CONFIGS` ``[name]``, side by side: throughput and latency, each one's force
@@ -400,6 +420,7 @@ def stream_comparison(
             onnx_slots=onnx_slots,
             pipeline=pipeline,
             ort_threads=ort_threads,
+            rest_depth=rest_depth,
         )
         if base is not None:
             runs[label]["pipelines"] = base
@@ -661,11 +682,23 @@ def run(cfg: DictConfig) -> int:
     result["extract_speedup"] = result["extract"]["speedup"]
     warmup = 4 if quick else 20
     pipelined = bool(cfg.get("pipelined", True))
+    from forcevision.data.deformation import estimate_rest_depth
+
     result["streams"] = {
         "lite_pointnet_causal": stream_comparison(
             "lite_pointnet_causal", LITE_POINTNET_CAUSAL, frames, rec, warmup, pipelined
         ),
         "rpctcn_vgg16": stream_comparison("rpctcn_vgg16", RPCTCN_VGG16, frames, rec, warmup, pipelined),
+        # the rest depth from the streamed recording's own frames, label-free, as `stream rest_frames=` does
+        "dh_tcn_causal": stream_comparison(
+            "dh_tcn_causal",
+            DH_TCN_CAUSAL,
+            frames,
+            rec,
+            warmup,
+            pipelined,
+            rest_depth=estimate_rest_depth(rec.depth),
+        ),
     }
     if torch.cuda.is_available():  # the same streams on the GPU (batch 1, synchronised per frame)
         result["streams_gpu"] = {

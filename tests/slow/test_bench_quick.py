@@ -14,10 +14,11 @@ KEYS = (
     "sequence_head_max_abs_diff",
     "stream_fps_lite_pointnet_causal",
     "stream_fps_rpctcn_vgg16",
+    "stream_fps_dh_tcn_causal",
     # the best stream's latency (arrival → force) beside its throughput, and the best without a pipeline
     *(
         f"stream_{what}_{name}"
-        for name in ("lite_pointnet_causal", "rpctcn_vgg16")
+        for name in ("lite_pointnet_causal", "rpctcn_vgg16", "dh_tcn_causal")
         for what in ("fps_p99", "latency_ms", "latency_ms_p99", "latency_fps", "fps_sequential")
     ),
     "vgg16_fraction_of_matmul_peak",
@@ -39,3 +40,6 @@ def test_quick_bench_writes_every_key(tmp_path):
     # the same backends as the sequential stream they pipeline; only the stages' thread counts may move
     # the kernels' sums (0.0 in the runs so far)
     assert piped and all(run["difference_to_sequential"]["relative_to_spread"] <= 1e-3 for run in piped)
+    # the deformation histogram streams from the recording's rest depth; onnxruntime gives torch's forces
+    dh = result["streams"]["dh_tcn_causal"]["configs"]
+    assert dh["onnxruntime fp32"]["difference_to_first"]["relative_to_spread"] <= 1e-3
