@@ -38,6 +38,7 @@ __all__ = [
 #: the raw frame entries each modality is computed from
 FRAME_KEYS: dict[str, tuple[str, ...]] = {
     "rgb": ("rgb",),
+    "rgb_change": ("rgb",),
     "depth": ("depth",),
     "points": ("depth",),
     "deformation": ("depth",),

@@ -32,6 +32,7 @@ ON_NAN = ("stop", "skip")
 #: the recording arrays each modality's encoder input is computed from
 SOURCES: dict[str, tuple[str, ...]] = {
     "rgb": ("rgb",),
+    "rgb_change": ("rgb",),
     "depth": ("depth",),
     "points": ("depth",),
     "deformation": ("depth",),

@@ -5,6 +5,10 @@ Tissue that is pressed moves away from the camera by about the indentation, a fe
 shape so that an encoder sees the dimple and the tools instead. The rest state is estimated without force
 labels, as a robust per-pixel statistic (the median over valid samples) of the recording's training frames:
 instruments and dimples occupy any one pixel for a minority of the frames, so the median is the surface.
+
+The same holds for the image: the per-pixel median of the training frames' RGB is the unpressed, tool-free
+scene, and ``rgb_change`` hands an encoder each frame beside it, so that what it sees is what changed (the
+shading of a dimple, an instrument) rather than the specimen's texture, which differs from place to place.
 """
 
 from __future__ import annotations
@@ -18,10 +22,18 @@ import numpy as np
 from forcevision.data.recording import Recording
 from forcevision.data.windows import evenly_spaced
 
-__all__ = ["REST_INPUTS", "deformation_inputs", "estimate_rest_depth", "fit_rest_depths", "rest_fingerprint"]
+__all__ = [
+    "REST_INPUTS",
+    "deformation_inputs",
+    "estimate_rest_depth",
+    "estimate_rest_image",
+    "fit_rest_depths",
+    "rest_fingerprint",
+    "rgb_change_inputs",
+]
 
-#: modalities computed from a recording's rest depth (their cached features are keyed by it too)
-REST_INPUTS = ("deformation", "indentation")
+#: modalities computed from a recording's rest state (their cached features are keyed by it too)
+REST_INPUTS = ("deformation", "indentation", "rgb_change")
 #: frames read for the estimate at most (evenly spaced); bounds time and memory on long recordings
 MAX_REST_FRAMES = 256
 
@@ -51,8 +63,28 @@ def estimate_rest_depth(
     return rest.astype(depth.dtype)
 
 
-def fit_rest_depths(recordings: Sequence[Recording], frames: dict[int, np.ndarray]) -> dict[str, str]:
-    """Set ``recording.rest_depth`` for every recording from its ``frames`` (the training frames).
+def estimate_rest_image(
+    rgb: np.ndarray, frames: Sequence[int] | np.ndarray | None = None, max_frames: int = MAX_REST_FRAMES
+) -> np.ndarray:
+    """Per-pixel, per-channel median of ``rgb[frames]`` (uint8 ``[T, H, W, 3]``) → uint8 ``[H, W, 3]``.
+
+    ``frames`` defaults to all; at most ``max_frames`` of them, evenly spaced, are read. No label is read.
+    """
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 4 or rgb.shape[-1] != 3:
+        raise ValueError(f"rest image: expected RGB frames [T, H, W, 3], got shape {rgb.shape}")
+    idx = np.arange(len(rgb)) if frames is None else np.unique(np.asarray(frames, dtype=np.int64))
+    if len(idx) == 0:
+        raise ValueError("rest image: no frames to estimate it from")
+    rest = np.median(rgb[evenly_spaced(idx, max_frames)], axis=0)
+    return np.round(rest).astype(np.uint8)
+
+
+def fit_rest_depths(
+    recordings: Sequence[Recording], frames: dict[int, np.ndarray], images: bool = False
+) -> dict[str, str]:
+    """Set ``recording.rest_depth`` (and with ``images``, ``recording.rest_rgb``) for every recording from
+    its ``frames`` (the training frames).
 
     A recording without frames there (held out whole, or evaluated from a checkpoint) uses all of its own
     frames: still no label is read. Returns the source per recording name (``train`` or ``all``), for
@@ -63,17 +95,25 @@ def fit_rest_depths(recordings: Sequence[Recording], frames: dict[int, np.ndarra
         own = frames.get(i)
         has_train = own is not None and len(own) > 0
         rec.rest_depth = estimate_rest_depth(rec.depth, own if has_train else None)
+        if images:
+            rec.rest_rgb = estimate_rest_image(rec.rgb, own if has_train else None)
         sources[rec.name] = "train" if has_train else "all"
     return sources
 
 
 def rest_fingerprint(recording: Recording) -> str:
-    """A short hash of the recording's rest depth ('' without one), for feature-cache keys."""
-    rest = getattr(recording, "rest_depth", None)
-    if rest is None:
+    """A short hash of the recording's rest depth and rest image ('' without either), for feature-cache keys."""
+    arrays = [
+        a
+        for a in (getattr(recording, "rest_depth", None), getattr(recording, "rest_rgb", None))
+        if a is not None
+    ]
+    if not arrays:
         return ""
-    a = np.ascontiguousarray(rest)
-    return hashlib.blake2b(memoryview(a).cast("B"), digest_size=6).hexdigest()
+    h = hashlib.blake2b(digest_size=6)
+    for a in arrays:
+        h.update(memoryview(np.ascontiguousarray(a)).cast("B"))
+    return h.hexdigest()
 
 
 def deformation_inputs(recording: Recording, frames: np.ndarray) -> np.ndarray:
@@ -93,3 +133,20 @@ def deformation_inputs(recording: Recording, frames: np.ndarray) -> np.ndarray:
     valid = (depth > 0) & (rest > 0)
     disp = np.where(valid, (depth - rest) * np.float32(recording.depth_scale), np.float32(0.0))
     return np.stack([disp, valid.astype(np.float32)], axis=1)
+
+
+def rgb_change_inputs(recording: Recording, frames: np.ndarray) -> np.ndarray:
+    """``[n, 6, H, W]`` uint8: each frame's RGB (channels 0–2) beside the recording's rest image (3–5).
+
+    The encoder takes the difference itself, so the input stays uint8 and the rest image travels with the
+    frame (a streaming predictor hands over the same pair).
+    """
+    rest = getattr(recording, "rest_rgb", None)
+    if rest is None:
+        raise ValueError(
+            f"recording '{recording.name}' has no rest image, but an encoder needs 'rgb_change' "
+            "(the data module fits it from the training frames; call fit_rest_depths(..., images=True) first)"
+        )
+    rgb = recording.rgb[np.asarray(frames, dtype=np.int64)].transpose(0, 3, 1, 2)
+    rest = np.broadcast_to(np.asarray(rest, dtype=np.uint8).transpose(2, 0, 1)[None], rgb.shape)
+    return np.ascontiguousarray(np.concatenate([rgb, rest], axis=1))

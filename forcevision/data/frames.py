@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from forcevision.data.contact import indentation_inputs
-from forcevision.data.deformation import deformation_inputs
+from forcevision.data.deformation import deformation_inputs, rgb_change_inputs
 from forcevision.data.geometry import depth_frames_to_points
 from forcevision.data.recording import Recording
 
@@ -44,7 +44,7 @@ def frame_inputs(
 ) -> dict[str, np.ndarray]:
     """Model inputs of ``frames`` of one recording for the modalities in ``keys``.
 
-    rgb → uint8 [n, 3, H, W]; depth → float32 [n, 1, h, w] metres; deformation → float32 [n, 2, h, w]
+    rgb → uint8 [n, 3, H, W]; rgb_change → uint8 [n, 6, H, W] (the frame, then the rest image); depth → float32 [n, 1, h, w] metres; deformation → float32 [n, 2, h, w]
     (depth − rest depth in metres, validity); indentation → float32 [n, tools] metres (data/contact.py);
     points → float32 [n, P, 3] ([n, P, 4] with displacement); state → float32 [n, S].
     """
@@ -67,6 +67,8 @@ def frame_inputs(
             ).astype(np.float32)
         elif key == "deformation":
             out["deformation"] = deformation_inputs(recording, frames)
+        elif key == "rgb_change":
+            out["rgb_change"] = rgb_change_inputs(recording, frames)
         elif key == "indentation":
             out["indentation"] = indentation_inputs(recording, frames)
         elif key == "state":

@@ -42,6 +42,8 @@ class Recording:
     meta: dict[str, Any] = field(default_factory=dict)
     #: rest-state depth [h, w] in depth units (0 = invalid), fitted without labels (data/deformation.py)
     rest_depth: np.ndarray | None = None
+    #: rest-state image uint8 [H, W, 3], per-pixel median of the training frames (data/deformation.py)
+    rest_rgb: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.force)

@@ -222,7 +222,8 @@ class ForceDataModule(L.LightningDataModule):
         """Inputs read from the rest depth: each recording's, from its training frames (no labels read)."""
         self.rest_sources = {}
         if any(uses_rest_depth(key, self.points) for key in self.keys):
-            self.rest_sources = fit_rest_depths(self.recordings, self.training_frames())
+            images = "rgb_change" in self.keys
+            self.rest_sources = fit_rest_depths(self.recordings, self.training_frames(), images=images)
 
     def targets(self, split: str) -> np.ndarray:
         """Reference forces (N) of a split's target frames, in dataset order."""

@@ -15,17 +15,15 @@ Modality tensors as the data layer delivers them:
 
 from __future__ import annotations
 
-from typing import ClassVar
-
 from torch import Tensor, nn
 
-MODALITIES = ("rgb", "depth", "deformation", "indentation", "points", "state")
+MODALITIES = ("rgb", "rgb_change", "depth", "deformation", "indentation", "points", "state")
 
 
 class Encoder(nn.Module):
     """A per-frame encoder of one modality."""
 
-    input_key: ClassVar[str] = "rgb"
+    input_key: str = "rgb"
     out_dim: int
     #: whether pretrained weights were actually loaded (recorded in metrics.json)
     pretrained_loaded: bool = False

@@ -62,6 +62,8 @@ LITE_WHEELS = {
 }
 
 _RESIZE_MODES = {"bilinear", "bicubic"}  # the ones F.interpolate can antialias
+#: what the image slot can read: the frame itself, or the frame beside its recording's rest image
+IMAGE_INPUTS = ("rgb", "rgb_change")
 _SKIP = "num_batches_tracked"  # BatchNorm counters: not weights, absent from some exports
 
 
@@ -309,6 +311,8 @@ class TimmInput(nn.Module):
 
     Scales to [0, 1], resizes the whole frame (no crop: a tool at the image border must stay in
     view) to ``size`` with antialiasing if it differs, then normalises with ``mean`` / ``std``.
+    With ``change``, the input is ``rgb_change`` (``[N, 6, H, W]``: the frame, then the rest image) and
+    the image handed on is mid-grey plus their difference, clipped to [0, 1]: what did not change is grey.
     """
 
     def __init__(
@@ -318,8 +322,10 @@ class TimmInput(nn.Module):
         size: tuple[int, int],
         interpolation: str = "bilinear",
         channels_last: bool = True,
+        change: bool = False,
     ) -> None:
         super().__init__()
+        self.change = bool(change)
         self.size = (int(size[0]), int(size[1]))
         self.interpolation = interpolation if interpolation in _RESIZE_MODES else "bilinear"
         self.channels_last = channels_last
@@ -330,7 +336,7 @@ class TimmInput(nn.Module):
 
     @classmethod
     def from_model(
-        cls, model: nn.Module, input_size: int | None = None, channels_last: bool = True
+        cls, model: nn.Module, input_size: int | None = None, channels_last: bool = True, change: bool = False
     ) -> TimmInput:
         """The preprocessing of ``model``'s timm data config (``input_size`` overrides the size)."""
         import timm.data
@@ -343,12 +349,15 @@ class TimmInput(nn.Module):
             size,
             str(cfg.get("interpolation", "bilinear")),
             channels_last,
+            change,
         )
 
     @property
     def spec(self) -> dict[str, Any]:
         """What the preprocessing does, as plain values (for cache keys and metrics)."""
+        change = {"input": "0.5 + (frame − rest image), clipped"} if self.change else {}
         return {
+            **change,
             "size": list(self.size),
             "mean": [round(float(v), 6) for v in self.mean.flatten()],
             "std": [round(float(v), 6) for v in self.std.flatten()],
@@ -357,9 +366,16 @@ class TimmInput(nn.Module):
         }
 
     def forward(self, x: Tensor) -> Tensor:
-        if x.ndim != 4 or x.shape[1] != 3:
-            raise ValueError(f"expected RGB images [N, 3, H, W], got shape {tuple(x.shape)}")
-        x = x.float() / 255.0  # 0–255 values (uint8 as delivered), as ImageInput expects too
+        channels = 6 if self.change else 3
+        if x.ndim != 4 or x.shape[1] != channels:
+            what = (
+                "frame and rest image [N, 6, H, W] (rgb_change)" if self.change else "RGB images [N, 3, H, W]"
+            )
+            raise ValueError(f"expected {what}, got shape {tuple(x.shape)}")
+        if self.change:
+            x = ((x[:, :3].float() - x[:, 3:].float()) / 255.0 + 0.5).clamp(0.0, 1.0)
+        else:
+            x = x.float() / 255.0  # 0–255 values (uint8 as delivered), as ImageInput expects too
         if tuple(x.shape[-2:]) != self.size:
             x = F.interpolate(x, size=self.size, mode=self.interpolation, antialias=True, align_corners=False)
         x = (x - self.mean) / self.std
@@ -376,6 +392,9 @@ class TimmEncoder(FreezableMixin, Encoder):
     ``feature_stage`` takes instead the feature map of that ``feature_info`` stage (what
     ``features_only`` returns; negative counts from the end), pooled by ``pool``; the later layers
     are pruned. ``input_size`` overrides the square input size of the pretrained data config.
+    ``input: rgb_change`` reads each frame beside the recording's rest image (the per-pixel median of its
+    training frames) and encodes their difference (TimmInput), so the features follow what changed
+    (a dimple's shading, the instruments) and not the specimen's texture at one place or another.
     """
 
     input_key = "rgb"
@@ -389,8 +408,12 @@ class TimmEncoder(FreezableMixin, Encoder):
         feature_stage: int | None = None,
         input_size: int | None = None,
         channels_last: bool = True,
+        input: str = "rgb",
     ) -> None:
         super().__init__()
+        if input not in IMAGE_INPUTS:
+            raise ValueError(f"{_label(arch)}: input must be one of {', '.join(IMAGE_INPUTS)}, got {input!r}")
+        self.input_key = input
         if not pool:
             raise ValueError(
                 f"{_label(arch)}: pool must name a global pooling (e.g. avg, max, avgmax, catavgmax)"
@@ -405,7 +428,7 @@ class TimmEncoder(FreezableMixin, Encoder):
         net, source = create_backbone(arch, pretrained)
         self.pretrained_loaded = source is not None
         self.weights_source = source
-        self.input = TimmInput.from_model(net, input_size, channels_last)
+        self.input = TimmInput.from_model(net, input_size, channels_last, change=input == "rgb_change")
         if hasattr(net, "drop_rate"):
             net.drop_rate = 0.0  # no dropout on the features themselves (a trainable head has its own)
         self.feature_stage: int | None = None
@@ -434,7 +457,7 @@ class TimmEncoder(FreezableMixin, Encoder):
         if channels_last:
             self.net.to(memory_format=torch.channels_last)
         if self.feature_stage is None:
-            probe = torch.zeros(1, 3, *self.input.size, dtype=torch.uint8)
+            probe = torch.zeros(1, 6 if self.input.change else 3, *self.input.size, dtype=torch.uint8)
             with torch.no_grad():  # one frame through the model: no attribute covers every timm head
                 self.out_dim = int(self.net.eval()(self.input(probe)).shape[-1])
             self.net.train()
@@ -462,6 +485,7 @@ def _variant(arch: str, title: str) -> type[TimmEncoder]:
             feature_stage: int | None = None,
             input_size: int | None = None,
             channels_last: bool = True,
+            input: str = "rgb",
         ) -> None:
             super().__init__(
                 arch,
@@ -471,6 +495,7 @@ def _variant(arch: str, title: str) -> type[TimmEncoder]:
                 feature_stage=feature_stage,
                 input_size=input_size,
                 channels_last=channels_last,
+                input=input,
             )
 
     Variant.__name__ = Variant.__qualname__ = f"{title}Encoder"

@@ -1,0 +1,19 @@
+# @package _global_
+# Table 1 of the paper with both slots read against the recording's rest state, synthetic phantom: EfficientNet-Lite0 of frame − rest image
+# in the image slot, the deformation histogram (depth − rest depth) in the depth slot: single-frame, Change-TCN, DH-TCN, both → TCN × seeds.
+#   python -m forcevision.ablation sweep=ablation_lite_change_phantom    (one data.margin for every job, from the heads it trains)
+defaults:
+  - override /data: synthetic_phantom
+
+task_name: ablation_lite_change_phantom
+encoder_seed: 0      # one random backbone for every seed (as pretrained weights would be): seeds vary the head
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      model: single_frame_change_lite,change_tcn_lite,dh_tcn,change_dh_tcn_lite
+      seed: 0,1,2
+  callbacks:
+    results_table:
+      _target_: forcevision.ablation.ResultsTable
