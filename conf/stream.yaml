@@ -11,8 +11,8 @@ lookahead: null      # frames an output waits for; null → the checkpoint head'
                      # any other value is an error (the head's window is fixed by training)
 realtime: false      # true → push each frame at its timestamp (sleeping in between), as a live camera would
 max_frames: null     # stop after N frames; null → the whole recording
-rest_frames: null    # deformation / indentation / displacement inputs: the rest depth is the per-pixel
-                     # median of the first N frames; null → of all frames (as forcevision.eval)
+rest_frames: null    # deformation / indentation / displacement / rgb_change inputs: the rest depth (rest image) is
+                     # the per-pixel median of the first N frames; null → of all frames (as forcevision.eval)
 device: cpu          # cpu | cuda | auto
 precision: null      # the encoders' precision: 32 | bf16, or per slot ({rgb: 32, points: bf16});
                      # null → the checkpoint's (its extract_precision)

@@ -299,8 +299,8 @@ def frame_shape(
 
 
 def input_dtype(modality: str) -> torch.dtype:
-    """The dtype the data layer delivers a modality in: uint8 RGB, float32 otherwise."""
-    return torch.uint8 if modality == "rgb" else torch.float32
+    """The dtype the data layer delivers a modality in: uint8 RGB (and frame ⊕ rest image), float32 otherwise."""
+    return torch.uint8 if modality in ("rgb", "rgb_change") else torch.float32
 
 
 def sample_frames(modality: str, shape: Sequence[int], n: int, generator: torch.Generator) -> Tensor:
@@ -310,7 +310,7 @@ def sample_frames(modality: str, shape: Sequence[int], n: int, generator: torch.
     validity mask; points lie in the unit cube (displacement channel in cm).
     """
     size = (n, *shape)
-    if modality == "rgb":
+    if modality in ("rgb", "rgb_change"):
         return torch.randint(0, 256, size, generator=generator, dtype=torch.uint8)
     if modality == "depth":
         depth = torch.rand(size, generator=generator) * 0.25 + 0.05

@@ -18,6 +18,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import torch
 
+from forcevision.data.deformation import REST_IMAGE_INPUTS
 from forcevision.data.features import canonical_precision, uses_rest_depth
 from forcevision.data.frames import PointCloudSpec, frame_inputs
 from forcevision.data.recording import Intrinsics, Recording
@@ -268,7 +269,8 @@ class FrameConverter:
 
     ``keys`` are the modalities the model reads. ``points`` is the checkpoint's point-cloud spec
     (``provenance["points"]``); ``rest_depth`` (``[h, w]`` in depth units, 0 = invalid) is needed by the
-    ``deformation`` and ``indentation`` inputs and by clouds with a displacement channel; ``intrinsics``
+    ``deformation`` and ``indentation`` inputs and by clouds with a displacement channel, ``rest_rgb``
+    (``[H, W, 3]`` uint8, the same view's rest image) by ``rgb_change``; ``intrinsics``
     (of the depth image) by ``points`` and ``indentation``; ``meta`` holds what ``indentation`` reads
     (``camera_from_specimen``, ``state_fields``). Requirements are checked here, once, naming the argument.
     The converter keeps one one-frame recording, so what is derived from the rest depth (the rest surface
@@ -283,6 +285,7 @@ class FrameConverter:
         intrinsics: Intrinsics | Mapping[str, float] | None = None,
         depth_scale: float = 0.001,
         meta: Mapping[str, Any] | None = None,
+        rest_rgb: np.ndarray | None = None,
     ) -> None:
         self.keys = tuple(sorted(set(keys)))
         unknown = [k for k in self.keys if k not in MODALITIES]
@@ -294,7 +297,7 @@ class FrameConverter:
         self.meta = dict(meta or {})
         #: the raw frame entries the modalities need, e.g. ("depth", "rgb")
         self.frame_keys = tuple(sorted({f for k in self.keys for f in FRAME_KEYS[k]}))
-        rest_users = [k for k in self.keys if uses_rest_depth(k, self.points)]
+        rest_users = [k for k in self.keys if uses_rest_depth(k, self.points) and k not in REST_IMAGE_INPUTS]
         if rest_users and rest_depth is None:
             raise ValueError(
                 f"rest_depth: the checkpoint's encoders read {rest_users}, computed from the rest-state "
@@ -304,6 +307,20 @@ class FrameConverter:
         self.rest_depth = None if rest_depth is None else np.asarray(rest_depth)
         if self.rest_depth is not None and self.rest_depth.ndim != 2:
             raise ValueError(f"rest_depth: expected [h, w] depth, got shape {self.rest_depth.shape}")
+        image_users = [k for k in self.keys if k in REST_IMAGE_INPUTS]
+        if image_users and rest_rgb is None:
+            raise ValueError(
+                f"rest_rgb: the checkpoint's encoders read {image_users}, computed from the rest-state image; "
+                "give rest_rgb= ([H, W, 3] uint8 RGB, e.g. forcevision.data.deformation.estimate_rest_image of "
+                "the recording's frames)"
+            )
+        self.rest_rgb = None if rest_rgb is None else np.asarray(rest_rgb)
+        if self.rest_rgb is not None and (
+            self.rest_rgb.dtype != np.uint8 or self.rest_rgb.ndim != 3 or self.rest_rgb.shape[-1] != 3
+        ):
+            raise ValueError(
+                f"rest_rgb: expected uint8 [H, W, 3] RGB, got {self.rest_rgb.dtype} {self.rest_rgb.shape}"
+            )
         geometric = [k for k in self.keys if k in ("points", "indentation")]
         if geometric and self.intrinsics is None:
             raise ValueError(
@@ -331,6 +348,8 @@ class FrameConverter:
                 raise ValueError(
                     f"frame['rgb']: expected uint8 [H, W, 3] in RGB order, got {rgb.dtype} {rgb.shape}"
                 )
+            if self.rest_rgb is not None and rgb.shape != self.rest_rgb.shape:
+                raise ValueError(f"frame['rgb']: shape {rgb.shape} differs from rest_rgb's {self.rest_rgb.shape}")
             out["rgb"] = rgb[None]
         if "depth" in self.frame_keys:
             depth = np.asarray(frame["depth"])
@@ -367,6 +386,7 @@ class FrameConverter:
                 state=arrays["state"],
                 meta=self.meta,
                 rest_depth=self.rest_depth,
+                rest_rgb=self.rest_rgb,
             )
             self._recording = rec
             return rec
@@ -389,13 +409,14 @@ def frame_to_inputs(
     intrinsics: Intrinsics | Mapping[str, float] | None = None,
     depth_scale: float = 0.001,
     meta: Mapping[str, Any] | None = None,
+    rest_rgb: np.ndarray | None = None,
 ) -> dict[str, torch.Tensor]:
     """One raw frame → ``{modality: Tensor[1, ...]}`` for ``keys``, preprocessed as in training.
 
     A one-off :class:`FrameConverter`; for a stream of frames keep one converter instead (it builds what
     depends only on the rest depth once).
     """
-    return FrameConverter(keys, points, rest_depth, intrinsics, depth_scale, meta)(frame)
+    return FrameConverter(keys, points, rest_depth, intrinsics, depth_scale, meta, rest_rgb)(frame)
 
 
 def recording_features(

@@ -241,8 +241,8 @@ def has_force(recording: Recording) -> bool:
 def source_inputs(source: Source, recording: Recording | None = None, depth_given: bool = False) -> set[str]:
     """The encoder inputs a source can feed: rgb, depth-based ones with depth, state with robot state."""
     if source.is_raw:
-        return {"rgb", *DEPTH_INPUTS} if depth_given else {"rgb"}
-    inputs = {"rgb"}
+        return {"rgb", "rgb_change", *DEPTH_INPUTS} if depth_given else {"rgb", "rgb_change"}
+    inputs = {"rgb", "rgb_change"}  # rgb_change: the frame beside the rest image of the source's own frames
     # an RGB-only store (ingest format=video_csv) keeps depth as [T, 0, 0]: no depth-based input then
     has_depth = recording is None or (len(recording.depth) > 0 and recording.depth[0].size > 0)
     if has_depth:

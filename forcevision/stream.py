@@ -67,7 +67,7 @@ class StreamingPredictor:
     ``backend`` is an :class:`~forcevision.inference.InferenceBackend` (``TorchBackend(load_checkpoint(p))``
     or an ONNX one). ``lookahead`` None takes the head's; any other value must equal it (the head's window
     is fixed by training: a causal output needs a causal head, e.g. ``model/temporal=tcn_causal``).
-    ``points`` defaults to the backend's ``points`` (the checkpoint's spec); ``rest_depth``,
+    ``points`` defaults to the backend's ``points`` (the checkpoint's spec); ``rest_depth``, ``rest_rgb``,
     ``intrinsics``, ``depth_scale`` and ``meta`` describe the camera and scene as
     :class:`~forcevision.inference.FrameConverter` takes them.
 
@@ -85,6 +85,7 @@ class StreamingPredictor:
         intrinsics: Intrinsics | Mapping[str, float] | None = None,
         depth_scale: float = 0.001,
         meta: Mapping[str, Any] | None = None,
+        rest_rgb: np.ndarray | None = None,
     ) -> None:
         head_lookahead = int(backend.lookahead)
         if lookahead is not None and int(lookahead) != head_lookahead:
@@ -100,7 +101,9 @@ class StreamingPredictor:
         self.lookbehind = int(backend.lookbehind)
         self.receptive_field = self.lookbehind + 1 + self.lookahead
         spec = points if points is not None else getattr(backend, "points", None)
-        self.converter = FrameConverter(self.slots.values(), spec, rest_depth, intrinsics, depth_scale, meta)
+        self.converter = FrameConverter(
+            self.slots.values(), spec, rest_depth, intrinsics, depth_scale, meta, rest_rgb
+        )
         self._buffers: dict[str, torch.Tensor] = {}
         self.pushed = 0
         self.last_timing: PushTiming | None = None
@@ -242,6 +245,18 @@ def _rest_depth(recording: Recording, frames: int | None) -> np.ndarray:
     return estimate_rest_depth(recording.depth, np.arange(min(n, len(recording))))
 
 
+def _rest_image(recording: Recording, frames: int | None) -> np.ndarray:
+    """The recording's rest image: its own, else the per-pixel median of its first ``frames`` (None: all)."""
+    from forcevision.data.deformation import estimate_rest_image
+
+    if recording.rest_rgb is not None:
+        return recording.rest_rgb
+    n = len(recording) if frames is None else int(frames)
+    if n < 1:
+        raise ValueError(f"rest_frames: must be a positive number of frames, got {frames}")
+    return estimate_rest_image(recording.rgb, np.arange(min(n, len(recording))))
+
+
 def stream_backend(module: Any, cfg: DictConfig) -> InferenceBackend:
     """The backend ``cfg`` asks for: torch at ``precision`` (a string or per slot), or the ``onnx`` export's
     graphs for ``onnx_slots`` (default all, and the head) with torch for the rest."""
@@ -299,6 +314,7 @@ def run(cfg: DictConfig) -> int:
     from hydra.core.hydra_config import HydraConfig
 
     from forcevision import discovery
+    from forcevision.data.deformation import REST_IMAGE_INPUTS
     from forcevision.data.features import resolve_device, uses_rest_depth
     from forcevision.data.loading import load_recordings
     from forcevision.eval import load_checkpoint
@@ -310,9 +326,11 @@ def run(cfg: DictConfig) -> int:
     module = load_checkpoint(cfg.ckpt_path).to(resolve_device(str(cfg.device)))
     backend = stream_backend(module, cfg)
     recording = _pick(load_recordings({"root": str(cfg.source)}), cfg.recording)
-    needs_rest = any(uses_rest_depth(key, backend.points) for key in backend.slots.values())
+    keys = set(backend.slots.values())
+    needs_rest = any(uses_rest_depth(key, backend.points) for key in keys - set(REST_IMAGE_INPUTS))
     camera = {
         "rest_depth": _rest_depth(recording, cfg.rest_frames) if needs_rest else None,
+        "rest_rgb": _rest_image(recording, cfg.rest_frames) if keys & set(REST_IMAGE_INPUTS) else None,
         "intrinsics": recording.intrinsics,
         "depth_scale": recording.depth_scale,
         "meta": recording.meta,

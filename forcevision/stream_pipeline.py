@@ -80,7 +80,7 @@ def _threads(value: int | None, key: str) -> int | None:
 class PipelinedStream:
     """Frames in, forces out, with preparation and the model overlapping: ``push(frame) → [outputs]``.
 
-    ``backend``, ``lookahead``, ``points``, ``rest_depth``, ``intrinsics``, ``depth_scale`` and ``meta``
+    ``backend``, ``lookahead``, ``points``, ``rest_depth``, ``rest_rgb``, ``intrinsics``, ``depth_scale`` and ``meta``
     are :class:`~forcevision.stream.StreamingPredictor`'s. ``decode`` (default: none) turns what
     ``push`` is given (e.g. PNG paths, encoded bytes) into the frame mapping, in stage ``prepare``.
     ``early_slots`` are the encoder slots run in stage ``prepare`` (the rest run in stage ``model``);
@@ -113,6 +113,7 @@ class PipelinedStream:
         intrinsics: Intrinsics | Mapping[str, float] | None = None,
         depth_scale: float = 0.001,
         meta: Mapping[str, Any] | None = None,
+        rest_rgb: np.ndarray | None = None,
     ) -> None:
         self.predictor = StreamingPredictor(
             backend,
@@ -122,6 +123,7 @@ class PipelinedStream:
             intrinsics=intrinsics,
             depth_scale=depth_scale,
             meta=meta,
+            rest_rgb=rest_rgb,
         )
         self.early_slots = tuple(
             str(s) for s in ([early_slots] if isinstance(early_slots, str) else early_slots)

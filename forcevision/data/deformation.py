@@ -23,6 +23,7 @@ from forcevision.data.recording import Recording
 from forcevision.data.windows import evenly_spaced
 
 __all__ = [
+    "REST_IMAGE_INPUTS",
     "REST_INPUTS",
     "deformation_inputs",
     "estimate_rest_depth",
@@ -34,6 +35,8 @@ __all__ = [
 
 #: modalities computed from a recording's rest state (their cached features are keyed by it too)
 REST_INPUTS = ("deformation", "indentation", "rgb_change")
+#: of those, the ones read from the rest image rather than the rest depth
+REST_IMAGE_INPUTS = ("rgb_change",)
 #: frames read for the estimate at most (evenly spaced); bounds time and memory on long recordings
 MAX_REST_FRAMES = 256
 

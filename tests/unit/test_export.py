@@ -315,3 +315,23 @@ def test_slot_backends_mix_onnx_and_torch_and_equal_the_module(points_depth):
     assert isinstance(chosen._encoders["depth"], TorchBackend) and isinstance(chosen._head, TorchBackend)
     with pytest.raises(ValueError, match=r"onnx_slots: unknown slot\(s\) \['rgb'\]"):
         stream_backend(module, OmegaConf.merge(cfg, {"onnx_slots": ["rgb"]}))
+
+
+def test_the_image_change_slot_exports_uint8_frame_and_rest_image_pairs(tmp_path):
+    """rgb_change: the frame and its rest image as one uint8 [N, 6, H, W] input; the difference is in the graph."""
+    model = {**RGB, "encoders": {"rgb": {**RGB["encoders"]["rgb"], "input": "rgb_change"}}}
+    ckpt = tmp_path / "change.ckpt"
+    module = save_checkpoint(ckpt, model)
+    manifest = export_checkpoint(
+        ckpt, tmp_path / "onnx", shapes={"rgb_change": [6, 48, 48]}, runs=1, threads=1
+    )
+    slot = manifest["slots"]["rgb"]
+    assert slot["input"]["shape"] == ["N", 6, 48, 48] and slot["input"]["dtype"] == "uint8"
+    assert slot["onnx_max_abs_diff"] <= TOL
+    backend = OnnxBackend(tmp_path / "onnx", threads=1)
+    frames = torch.randint(
+        0, 256, (2, 5, 6, 48, 48), dtype=torch.uint8, generator=torch.Generator().manual_seed(3)
+    )
+    force = backend.head({"rgb": backend.encode("rgb", frames.reshape(10, 6, 48, 48)).reshape(2, 5, -1)})
+    with torch.no_grad():
+        assert (force - module({"rgb_change": frames})).abs().max() <= TOL
