@@ -349,7 +349,9 @@ class FrameConverter:
                     f"frame['rgb']: expected uint8 [H, W, 3] in RGB order, got {rgb.dtype} {rgb.shape}"
                 )
             if self.rest_rgb is not None and rgb.shape != self.rest_rgb.shape:
-                raise ValueError(f"frame['rgb']: shape {rgb.shape} differs from rest_rgb's {self.rest_rgb.shape}")
+                raise ValueError(
+                    f"frame['rgb']: shape {rgb.shape} differs from rest_rgb's {self.rest_rgb.shape}"
+                )
             out["rgb"] = rgb[None]
         if "depth" in self.frame_keys:
             depth = np.asarray(frame["depth"])
