@@ -46,7 +46,8 @@ def canonical_precision(precision: object) -> str:
 
 
 def uses_rest_depth(input_key: str, points: PointCloudSpec) -> bool:
-    """Whether an encoder's input is computed from the recording's rest depth."""
+    """Whether an encoder's input is computed from the recording's rest state (its rest depth, or for
+    ``rgb_change`` its rest image): such features are cached per rest state."""
     return input_key in REST_INPUTS or (input_key == "points" and points.displacement)
 
 

@@ -44,8 +44,8 @@ def frame_inputs(
 ) -> dict[str, np.ndarray]:
     """Model inputs of ``frames`` of one recording for the modalities in ``keys``.
 
-    rgb → uint8 [n, 3, H, W]; rgb_change → uint8 [n, 6, H, W] (the frame, then the rest image); depth → float32 [n, 1, h, w] metres; deformation → float32 [n, 2, h, w]
-    (depth − rest depth in metres, validity); indentation → float32 [n, tools] metres (data/contact.py);
+    rgb → uint8 [n, 3, H, W]; rgb_change → uint8 [n, 6, H, W] (the frame, then the rest image); depth →
+    float32 [n, 1, h, w] metres; deformation → float32 [n, 2, h, w] (depth − rest depth in metres, validity); indentation → float32 [n, tools] metres (data/contact.py);
     points → float32 [n, P, 3] ([n, P, 4] with displacement); state → float32 [n, S].
     """
     frames = np.asarray(frames, dtype=np.int64)

@@ -12,7 +12,7 @@ from torch.utils.data import DataLoader
 
 from forcevision.data.clips import ClipDataset, collate_clips
 from forcevision.data.datasets import WindowDataset, collate_windows
-from forcevision.data.deformation import fit_rest_depths
+from forcevision.data.deformation import REST_IMAGE_INPUTS, fit_rest_depths
 from forcevision.data.features import uses_rest_depth
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.loading import load_recordings
@@ -219,10 +219,11 @@ class ForceDataModule(L.LightningDataModule):
         }
 
     def _fit_rest_depths(self) -> None:
-        """Inputs read from the rest depth: each recording's, from its training frames (no labels read)."""
+        """Inputs read from the rest state: each recording's rest depth (and, for ``rgb_change``, rest image),
+        from its training frames (no labels read)."""
         self.rest_sources = {}
         if any(uses_rest_depth(key, self.points) for key in self.keys):
-            images = "rgb_change" in self.keys
+            images = any(key in REST_IMAGE_INPUTS for key in self.keys)
             self.rest_sources = fit_rest_depths(self.recordings, self.training_frames(), images=images)
 
     def targets(self, split: str) -> np.ndarray:

@@ -6,6 +6,7 @@ and declares how many future frames (``lookahead``) its window needs.
 
 Modality tensors as the data layer delivers them:
 - ``rgb``: uint8 ``[N, 3, H, W]`` in RGB order (encoders do their own scaling / normalisation);
+- ``rgb_change``: uint8 ``[N, 6, H, W]``: the frame, then the recording's rest image (per-pixel median);
 - ``depth``: float32 ``[N, 1, h, w]`` in metres, 0 where invalid;
 - ``deformation``: float32 ``[N, 2, h, w]``: depth − the recording's rest depth (metres), validity mask;
 - ``indentation``: float32 ``[N, tools]``: rest-surface height around each tool tip − the tip height (m);
