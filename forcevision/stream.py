@@ -233,16 +233,21 @@ def _pick(recordings: Sequence[Recording], which: Any) -> Recording:
     raise ValueError(f"recording: no recording {which!r} in source; it holds {names}")
 
 
+def _rest_frames(recording: Recording, frames: int | None) -> np.ndarray:
+    """The first ``frames`` frame indices of the recording (None: all), for a rest-state estimate."""
+    n = len(recording) if frames is None else int(frames)
+    if n < 1:
+        raise ValueError(f"rest_frames: must be a positive number of frames, got {frames}")
+    return np.arange(min(n, len(recording)))
+
+
 def _rest_depth(recording: Recording, frames: int | None) -> np.ndarray:
     """The recording's rest depth: its own, else the per-pixel median of its first ``frames`` (None: all)."""
     from forcevision.data.deformation import estimate_rest_depth
 
     if recording.rest_depth is not None:
         return recording.rest_depth
-    n = len(recording) if frames is None else int(frames)
-    if n < 1:
-        raise ValueError(f"rest_frames: must be a positive number of frames, got {frames}")
-    return estimate_rest_depth(recording.depth, np.arange(min(n, len(recording))))
+    return estimate_rest_depth(recording.depth, _rest_frames(recording, frames))
 
 
 def _rest_image(recording: Recording, frames: int | None) -> np.ndarray:
@@ -251,10 +256,7 @@ def _rest_image(recording: Recording, frames: int | None) -> np.ndarray:
 
     if recording.rest_rgb is not None:
         return recording.rest_rgb
-    n = len(recording) if frames is None else int(frames)
-    if n < 1:
-        raise ValueError(f"rest_frames: must be a positive number of frames, got {frames}")
-    return estimate_rest_image(recording.rgb, np.arange(min(n, len(recording))))
+    return estimate_rest_image(recording.rgb, _rest_frames(recording, frames))
 
 
 def stream_backend(module: Any, cfg: DictConfig) -> InferenceBackend:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -53,6 +56,60 @@ def compose(tmp_path):
         return compose_train([*overrides, *cache], tmp_path / "run")
 
     return _compose
+
+
+def run_multirun(tmp_path: Path, overrides: list[str]) -> list[dict]:
+    """``python -m forcevision -m <overrides>`` in a subprocess (offline, no logger, its own feature cache
+    under ``tmp_path``); the jobs' metrics.json in job order."""
+    sweep = tmp_path / "sweep"
+    cmd = [
+        sys.executable, "-m", "forcevision", "-m", *overrides,
+        "logger=none", f"hydra.sweep.dir={sweep}", f"paths.cache_dir={tmp_path / 'cache'}",
+    ]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FORCEVISION_OFFLINE": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=3600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    jobs = sorted(sweep.glob("*/metrics.json"), key=lambda p: int(p.parent.name))
+    return [json.loads(p.read_text()) for p in jobs]
+
+
+def train_on_liver_sample(tmp_path: Path, overrides: list[str], seed: int) -> tuple[dict, dict]:
+    """Train one seed on the shared real sample (blocked split, ``encoder_seed=0``, a feature cache shared by
+    the seeds under ``tmp_path``) in ``tmp_path/seed<seed>``: (the returned metrics, the metrics.json)."""
+    from forcevision.train import run
+
+    out = tmp_path / f"seed{seed}"
+    cfg = compose_train(
+        [
+            *overrides,
+            "data=gao2018",
+            f"data.root={LIVER_SAMPLE}",
+            "logger=none",
+            "encoder_seed=0",
+            f"seed={seed}",
+            f"paths.cache_dir={tmp_path / 'cache'}",
+        ],
+        out,
+    )
+    metrics = run(cfg)
+    return metrics, json.loads((out / "metrics.json").read_text())
+
+
+def window_module_forces(module, recording):
+    """The module's forces for every full window of ``recording``, batched as training batches them."""
+    import torch
+    from torch.utils.data import DataLoader
+
+    from forcevision.data.datasets import WindowDataset, collate_windows
+    from forcevision.data.windows import WindowSpec
+    from forcevision.inference import TorchBackend
+
+    backend = TorchBackend(module)  # the window and point-cloud spec as inference reads them
+    spec = WindowSpec(backend.lookbehind, backend.lookahead)
+    targets = [(0, spec.targets(len(recording)))]
+    dataset = WindowDataset([recording], targets, spec, module.estimator.input_keys, backend.points)
+    with torch.no_grad():
+        return torch.cat([module(b) for b in DataLoader(dataset, batch_size=8, collate_fn=collate_windows)])
 
 
 requires_shared = pytest.mark.skipif(

@@ -10,39 +10,21 @@ seeds, short of the issue's 0.5 ×. Asserted with a margin: every seed below the
 
 from __future__ import annotations
 
-import json
 import statistics
 
 import pytest
 
-from tests.conftest import LIVER_SAMPLE, compose_train, requires_shared
+from tests.conftest import requires_shared, train_on_liver_sample
 
 pytestmark = [requires_shared, pytest.mark.realdata]
 
 
 @pytest.mark.slow
 def test_both_slots_against_the_rest_state_beat_the_median_on_the_held_out_block(tmp_path):
-    from forcevision.train import run
-
     mae, median, r = [], [], []
     for seed in (0, 1, 2):
-        out = tmp_path / f"seed{seed}"
-        metrics = run(
-            compose_train(
-                [
-                    "experiment=change_dh_tcn_lite_liver",
-                    "model/fusion=attention",
-                    "data=gao2018",
-                    f"data.root={LIVER_SAMPLE}",
-                    "logger=none",
-                    "encoder_seed=0",
-                    f"seed={seed}",
-                    f"paths.cache_dir={tmp_path / 'cache'}",
-                ],
-                out,
-            )
-        )
-        written = json.loads((out / "metrics.json").read_text())
+        overrides = ["experiment=change_dh_tcn_lite_liver", "model/fusion=attention"]
+        metrics, written = train_on_liver_sample(tmp_path, overrides, seed)
         assert written["pretrained"] == {"rgb": True, "deformation": False}
         assert set(written["rest_depth"].values()) == {"train"}
         mae.append(metrics["test"]["mae"])

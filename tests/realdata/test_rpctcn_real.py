@@ -12,11 +12,9 @@ test windows apart.
 
 from __future__ import annotations
 
-import json
-
 import pytest
 
-from tests.conftest import LIVER_SAMPLE, compose_train, requires_shared
+from tests.conftest import requires_shared, train_on_liver_sample
 
 pytestmark = [requires_shared, pytest.mark.realdata]
 
@@ -36,26 +34,9 @@ def test_staged_rpctcn_lite_on_the_held_out_block_over_seeds(tmp_path):
 
 def check_seeds(tmp_path, seeds: tuple[int, ...]) -> None:
     """Train each seed on the real sample's blocked split; assert the split and the nearest-frame margin."""
-    from forcevision.train import run
-
     results = []
     for seed in seeds:
-        out = tmp_path / f"seed{seed}"
-        metrics = run(
-            compose_train(
-                [
-                    "experiment=rpctcn_lite_liver",
-                    "data=gao2018",
-                    f"data.root={LIVER_SAMPLE}",
-                    "logger=none",
-                    "encoder_seed=0",
-                    f"seed={seed}",
-                    f"paths.cache_dir={tmp_path / 'cache'}",
-                ],
-                out,
-            )
-        )
-        written = json.loads((out / "metrics.json").read_text())
+        metrics, written = train_on_liver_sample(tmp_path, ["experiment=rpctcn_lite_liver"], seed)
         assert written["test"]["mae"] == pytest.approx(metrics["test"]["mae"])
         assert metrics["pretrained"] == {"rgb": True, "points": False}
         results.append(metrics)

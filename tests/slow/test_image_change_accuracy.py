@@ -11,30 +11,25 @@ model's mean below 0.7 × it, r > 0.7 in every run, and the rest image fitted on
 
 from __future__ import annotations
 
-import json
-import os
 import statistics
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
+from tests.conftest import run_multirun
 
 
 @pytest.mark.slow
 def test_the_image_read_against_its_rest_state_beats_the_median_on_held_out_blocks(tmp_path: Path) -> None:
-    sweep = tmp_path / "sweep"
-    cmd = [
-        sys.executable, "-m", "forcevision", "-m", "experiment=change_tcn_lite_liver",
-        "model=change_tcn_lite,change_dh_tcn_lite", "seed=0,1,2", "encoder_seed=0",
-        "logger=none", f"hydra.sweep.dir={sweep}", f"paths.cache_dir={tmp_path / 'cache'}",
-    ]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": str(REPO), "FORCEVISION_OFFLINE": "1"}
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=3600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    runs = [json.loads(p.read_text()) for p in sorted(sweep.glob("*/metrics.json"))]
+    runs = run_multirun(
+        tmp_path,
+        [
+            "experiment=change_tcn_lite_liver",
+            "model=change_tcn_lite,change_dh_tcn_lite",
+            "seed=0,1,2",
+            "encoder_seed=0",
+        ],
+    )
     assert len(runs) == 6
     assert all(run["pretrained"]["rgb"] is True for run in runs)  # ImageNet Lite0 from the wheel
     assert all(set(run["rest_depth"].values()) == {"train"} for run in runs)  # fitted on training frames

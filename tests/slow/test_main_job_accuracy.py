@@ -8,29 +8,17 @@ bin's mean force.
 
 from __future__ import annotations
 
-import json
-import os
 import statistics
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
+from tests.conftest import run_multirun
 
 
 @pytest.mark.slow
 def test_contact_tcn_sees_forces_on_held_out_blocks(tmp_path: Path) -> None:
-    sweep = tmp_path / "sweep"
-    cmd = [
-        sys.executable, "-m", "forcevision", "-m", "experiment=contact_tcn_liver", "seed=0,1,2",
-        "logger=none", f"hydra.sweep.dir={sweep}", f"paths.cache_dir={tmp_path / 'cache'}",
-    ]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": str(REPO), "FORCEVISION_OFFLINE": "1"}
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=3600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    runs = [json.loads(p.read_text()) for p in sorted(sweep.glob("*/metrics.json"))]
+    runs = run_multirun(tmp_path, ["experiment=contact_tcn_liver", "seed=0,1,2"])
     assert len(runs) == 3
     mae = [r["test"]["mae"] for r in runs]
     median = [r["baselines"]["median"]["test"]["mae"] for r in runs]

@@ -10,9 +10,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from torch.utils.data import DataLoader
 
-from forcevision.data.datasets import WindowDataset, collate_windows
 from forcevision.data.deformation import (
     estimate_rest_image,
     fit_rest_depths,
@@ -21,13 +19,13 @@ from forcevision.data.deformation import (
 )
 from forcevision.data.features import FeatureCache, uses_rest_depth
 from forcevision.data.frames import PointCloudSpec, frame_inputs
-from forcevision.data.recording import Intrinsics, Recording
-from forcevision.data.windows import WindowSpec
+from forcevision.data.recording import Recording
 from forcevision.inference import FrameConverter, TorchBackend
 from forcevision.lit.module import ForceLitModule
 from forcevision.registry import ENCODERS
 from forcevision.stream import StreamingPredictor, recording_frame
 from forcevision.synth.generate import generate_recordings
+from tests.conftest import tiny_recording, window_module_forces
 
 pytest.importorskip("timm", reason="timm is a dependency: pip install -e .[dev]")
 
@@ -35,16 +33,11 @@ pytest.importorskip("timm", reason="timm is a dependency: pip install -e .[dev]"
 CHANGE = {"name": "efficientnet_lite0", "pretrained": False, "input": "rgb_change", "input_size": 32}
 
 
-def recording(rgb: np.ndarray, name: str = "r") -> Recording:
-    n = len(rgb)
-    return Recording(
-        name=name,
-        rgb=rgb,
-        depth=np.full((n, 4, 4), 800, np.uint16),
-        force=np.zeros((n, 3), np.float32),
-        t=np.arange(n, dtype=np.int64),
-        intrinsics=Intrinsics(500.0, 500.0, 2.0, 2.0),
-    )
+def recording(rgb: np.ndarray) -> Recording:
+    """A zero-force recording with these RGB frames."""
+    rec = tiny_recording(len(rgb))
+    rec.rgb = rgb
+    return rec
 
 
 @settings(max_examples=30, deadline=None)
@@ -193,13 +186,6 @@ def test_the_change_slot_streams_like_the_window_module():
     predictor = StreamingPredictor(backend, rest_rgb=rec.rest_rgb)
     streamed = [predictor.push(recording_frame(rec, i)) for i in range(len(rec))]
     forces = torch.tensor([p.force for p in streamed[14:]])
-    spec = WindowSpec(backend.lookbehind, backend.lookahead)
-    dataset = WindowDataset(
-        [rec], [(0, spec.targets(len(rec)))], spec, module.estimator.input_keys, backend.points
-    )
-    with torch.no_grad():
-        windows = torch.cat(
-            [module(b) for b in DataLoader(dataset, batch_size=8, collate_fn=collate_windows)]
-        )
+    windows = window_module_forces(module, rec)
     assert len(forces) == len(windows) == 6
     torch.testing.assert_close(forces, windows, rtol=0, atol=1e-5)

@@ -21,6 +21,7 @@ from forcevision.inference import InferenceBackend, TorchBackend, frame_to_input
 from forcevision.lit.module import ForceLitModule
 from forcevision.stream import StreamingPredictor, main, recording_frame
 from forcevision.synth.generate import generate_recordings
+from tests.conftest import window_module_forces
 
 POINTS = {"n": 64, "sampling": "stride", "centring": "reference", "displacement": False}
 ENCODERS = {
@@ -122,14 +123,7 @@ def test_deformation_histogram_streams_like_the_window_module(recording) -> None
         backend, depth_scale=rec.depth_scale, meta=rec.meta, rest_depth=rec.rest_depth
     )
     streamed = torch.tensor([p.force for p in _stream(predictor, rec)[14:]])
-    spec = WindowSpec(backend.lookbehind, backend.lookahead)
-    dataset = WindowDataset(
-        [rec], [(0, spec.targets(len(rec)))], spec, module.estimator.input_keys, backend.points
-    )
-    with torch.no_grad():
-        windows = torch.cat(
-            [module(b) for b in DataLoader(dataset, batch_size=8, collate_fn=collate_windows)]
-        )
+    windows = window_module_forces(module, rec)
     assert len(streamed) == len(windows) == 26
     torch.testing.assert_close(streamed, windows, rtol=0, atol=1e-5)
 
