@@ -76,6 +76,9 @@ model:               # (the model group fills encoders, fusion, temporal)
   # the force axes predicted: z (the recordings' force axis) | xyz (one more head of the same kind per tangential
   # axis; metrics.json gains per-axis errors, |F| error and the angle error above metrics.angle_above_n)
   target: z
+  # a deep ensemble: this many (fusion, temporal head) pairs over the same encoders, each its own initial
+  # weights and its own loss; the force is their mean (streaming and export see one model). Staged runs only.
+  members: 1
 
 intervals:           # split-conformal prediction intervals, calibrated on the val split (forcevision/intervals.py)
   coverage: 0.9      # nominal share of frames inside; null → none. Wraps any head: ŷ ± q, or scaled by its σ

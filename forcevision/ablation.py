@@ -28,6 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from forcevision.hydra_app import quoted, run_app
 from forcevision.outputs import atomic_write_text
+from forcevision.paper_ordering import MissingModels, check_ordering, ordering_markdown, roles_from_config
 from forcevision.reporting import curve_points
 
 MODEL_ORDER = (
@@ -158,18 +159,31 @@ def to_markdown(rows: Sequence[dict[str, Any]], title: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_results(sweep_dir: str | Path, split: str = "test") -> dict[str, Path]:
-    """results.md, results.csv and mae_against_epoch.png in ``sweep_dir``; returns their paths."""
+def write_results(
+    sweep_dir: str | Path, split: str = "test", ordering: Mapping[str, Any] | None = None
+) -> dict[str, Path]:
+    """results.md, results.csv and mae_against_epoch.png in ``sweep_dir``; returns their paths.
+
+    With ``ordering`` (:func:`forcevision.paper_ordering.roles_from_config`) and ``split=test``, results.md
+    gains the paper's-ordering check and ``ordering.json`` holds it.
+    """
     from forcevision import plots
 
     sweep_dir = Path(sweep_dir)
     records = collect(sweep_dir, split)
     rows = summarise(records)
-    out = {
-        "markdown": atomic_write_text(
-            sweep_dir / "results.md", to_markdown(rows, f"{sweep_dir.name} ({split})")
-        )
-    }
+    markdown = to_markdown(rows, f"{sweep_dir.name} ({split})")
+    roles = roles_from_config(ordering)
+    check = None
+    if roles is not None and split == "test":
+        try:
+            check = check_ordering(roles, rows, summarise(collect(sweep_dir, "val")))
+            markdown += "\n" + ordering_markdown(check)
+        except MissingModels as missing:  # a sweep over a subset of the models: no check, and say why
+            markdown += f"\nThe paper's ordering is not checked: {missing}.\n"
+    out = {"markdown": atomic_write_text(sweep_dir / "results.md", markdown)}
+    if check is not None:
+        out["ordering"] = atomic_write_text(sweep_dir / "ordering.json", json.dumps(check, indent=2) + "\n")
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["model"], lineterminator="\n")
     writer.writeheader()
@@ -197,11 +211,12 @@ except ImportError:  # pragma: no cover - hydra always ships it from 1.1
 class ResultsTable(Callback):
     """Hydra callback: at the end of a multirun, write and print the ablation table of its jobs."""
 
-    def __init__(self, split: str = "test") -> None:
+    def __init__(self, split: str = "test", ordering: Mapping[str, Any] | None = None) -> None:
         self.split = split
+        self.ordering = ordering
 
     def on_multirun_end(self, config: Any, **kwargs: Any) -> None:
-        paths = write_results(config.hydra.sweep.dir, self.split)
+        paths = write_results(config.hydra.sweep.dir, self.split, self.ordering)
         print(Path(paths["markdown"]).read_text())
         for name, path in paths.items():
             print(f"results {name}: {path}")
@@ -320,6 +335,15 @@ def train_command(
     ]
 
 
+def sweep_ordering(sweep_dir: Path) -> Mapping[str, Any] | None:
+    """The ordering roles the sweep ran with (its ``multirun.yaml``), or ``None``."""
+    saved = sweep_dir / "multirun.yaml"
+    if not saved.exists():
+        return None
+    table = OmegaConf.select(OmegaConf.load(saved), "hydra.callbacks.results_table.ordering")
+    return None if table is None else OmegaConf.to_container(table)
+
+
 def tabulate(sweep_dir: str | Path, split: str = "test") -> dict[str, Path]:
     """Rebuild and print the tables of a finished sweep; a clear error naming ``sweep_dir`` if it has no jobs."""
     sweep_dir = Path(sweep_dir)
@@ -329,7 +353,7 @@ def tabulate(sweep_dir: str | Path, split: str = "test") -> dict[str, Path]:
         raise ValueError(
             f"sweep_dir: no finished job with '{split}' metrics (*/metrics.json) in '{sweep_dir}'"
         )
-    paths = write_results(sweep_dir, split)
+    paths = write_results(sweep_dir, split, sweep_ordering(sweep_dir))
     print(Path(paths["markdown"]).read_text())
     for name, path in paths.items():
         print(f"results {name}: {path}")

@@ -696,6 +696,11 @@ def check_composition(cfg: Any) -> None:
             "model.target=xyz needs train_mode=staged (end_to_end clips give the z force only); set "
             "train_mode=staged or model.target=z"
         )
+    if int(model.get("members", 1) or 1) > 1 and cfg.get("train_mode") == "end_to_end":
+        raise ValueError(
+            f"model.members={model['members']} needs train_mode=staged (each member's own loss is computed on "
+            "window batches); set train_mode=staged or model.members=1"
+        )
     recordings = recording_summaries(data)
     if not recordings or not model.get("encoders") or not model.get("temporal"):
         return

@@ -12,8 +12,13 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      model: single_frame_change_lite,change_tcn_lite,dh_tcn,change_dh_tcn_lite
+      model: single_frame_change_lite,change_tcn_lite,dh_tcn,change_dh_tcn_lite,change_dh_attention_tcn_lite
       seed: 0,1,2
   callbacks:
     results_table:
       _target_: forcevision.ablation.ResultsTable
+      ordering:   # the paper's claim, checked in results.md (forcevision.paper_ordering)
+        single: single_frame_change_lite
+        image: change_tcn_lite
+        depth: dh_tcn
+        both: [change_dh_tcn_lite, change_dh_attention_tcn_lite]   # RPC-TCN: the fusion with the lower val MAE

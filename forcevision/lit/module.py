@@ -230,14 +230,32 @@ class ForceLitModule(L.LightningModule):
     def _normalised_loss(
         self, batch: Mapping[str, Any], weighted: bool = False
     ) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
-        """Loss on normalised force (weighted per ``loss_weighting`` when ``weighted``), forces in N."""
-        pred_n, info = self._normalised(batch)
+        """Loss on normalised force (weighted per ``loss_weighting`` when ``weighted``), forces in N.
+
+        An ensemble (``model.members > 1``) is trained with the mean of its members' own losses, and scored by
+        the loss of their mean prediction; both use the same forward pass.
+        """
+        members_n = None
+        if self.estimator.more_members and "valid" not in batch:
+            members_n = self.estimator.member_outputs(batch)  # [B, K]
+            pred_n = members_n.mean(dim=-1)
+            info = {k: batch[k] for k in ("force", "frame", "t", "recording") if k in batch}
+        else:
+            pred_n, info = self._normalised(batch)
         force = info["force"].float()
         target_n = (force - self.target_mean) / self.target_std
+        if members_n is not None and self.training:
+            # every member against the target, not their mean: independent members, not one co-adapted sum
+            trained = members_n.reshape(*target_n.shape, -1)
+            target_k = target_n.unsqueeze(-1).expand_as(trained)
+        else:
+            trained, target_k = pred_n, target_n
         if weighted and self.loss_weighting != "none":
-            if pred_n.shape != target_n.shape and pred_n.numel() == target_n.numel():
-                pred_n = pred_n.reshape(target_n.shape)
-            per_sample = self.sample_loss_fn(pred_n, target_n)
+            if trained.shape != target_k.shape and trained.numel() == target_k.numel():
+                trained = trained.reshape(target_k.shape)
+            per_sample = self.sample_loss_fn(trained, target_k)
+            if per_sample.dim() > force.dim():
+                per_sample = per_sample.mean(dim=-1)
             w = sample_weights(
                 force,
                 self.loss_weighting,
@@ -247,7 +265,7 @@ class ForceLitModule(L.LightningModule):
             ).to(per_sample.dtype)
             data_loss = (w * per_sample).sum() / w.sum().clamp(min=torch.finfo(w.dtype).tiny)
         else:
-            data_loss = self.loss_fn(pred_n, target_n)
+            data_loss = self.loss_fn(trained, target_k)
         loss = data_loss + 1e-3 * self.estimator.extra_loss()
         if "tangential" in info:
             loss = loss + self._tangential_loss(info)

@@ -67,6 +67,13 @@ class ForceEstimator(nn.Module):
     log σ, trained with the Gaussian NLL around the force head's output); or ``quantile`` (two more heads
     give the ``quantiles`` levels, trained with the pinball loss). Every registered head works, plugins'
     too; the force head and its output stay as they are, so streaming and export are unchanged.
+
+    ``members`` (``model.members``): a deep ensemble of that many (fusion, temporal head) pairs over the
+    same encoders and standardisers, each with its own initial weights from the training seed's RNG stream.
+    The force is the members' mean, so streaming and export see one model; training gives every member
+    its own loss (:meth:`member_outputs`), so members stay independent rather than co-adapting. Averaging
+    members that differ by their initialisation alone cancels the seed-to-seed spread of a single head
+    (docs/results.md, "Deep ensembles").
     """
 
     def __init__(
@@ -78,8 +85,17 @@ class ForceEstimator(nn.Module):
         uncertainty: str = "none",
         quantiles: tuple[float, float] | list[float] = (0.05, 0.95),
         target: str = "z",
+        members: int = 1,
     ) -> None:
         super().__init__()
+        if isinstance(members, bool) or not isinstance(members, int) or members < 1:
+            raise ValueError(f"model.members: expected a positive integer, got {members!r}")
+        if members > 1 and (uncertainty != "none" or target != "z"):
+            raise ValueError(
+                f"model.members={members}: an ensemble needs model.uncertainty=none and model.target=z "
+                f"(got uncertainty={uncertainty}, target={target})"
+            )
+        self.members = members
         if target not in TARGET_OUTPUTS:
             raise ValueError(f"model.target: unknown '{target}'; valid: {', '.join(TARGET_OUTPUTS)}")
         self.target = target
@@ -114,6 +130,18 @@ class ForceEstimator(nn.Module):
         self.fusion: Fusion = FUSIONS.build(fusion, config_key="model.fusion", in_dims=in_dims)
         self.temporal: TemporalHead = TEMPORAL_HEADS.build(
             temporal, config_key="model.temporal", in_dim=int(self.fusion.out_dim)
+        )
+        # members 2…K: built after the first from the same (training-seeded) RNG stream, so each starts elsewhere
+        self.more_members = nn.ModuleList(
+            nn.ModuleDict(
+                {
+                    "fusion": FUSIONS.build(fusion, config_key="model.fusion", in_dims=in_dims),
+                    "temporal": TEMPORAL_HEADS.build(
+                        temporal, config_key="model.temporal", in_dim=int(self.fusion.out_dim)
+                    ),
+                }
+            )
+            for _ in range(members - 1)
         )
         self.standardisers = nn.ModuleDict({slot: FeatureStandardiser(d) for slot, d in in_dims.items()})
         self.uncertainty_heads = self._head_copies(temporal, UNCERTAINTY_OUTPUTS[uncertainty], seed)
@@ -183,16 +211,31 @@ class ForceEstimator(nn.Module):
             out[slot] = enc(x.reshape(b * t, *x.shape[2:])).reshape(b, t, -1)
         return out
 
+    def member_pairs(self) -> list[tuple[Fusion, TemporalHead]]:
+        """(fusion, temporal head) of every ensemble member; one pair for ``members=1``."""
+        return [(self.fusion, self.temporal)] + [(m["fusion"], m["temporal"]) for m in self.more_members]
+
+    def _standardised(self, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        return {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
+
+    def member_outputs(self, batch: Mapping[str, Tensor]) -> Tensor:
+        """Every member's normalised force per window, ``[B, members]`` (raw frames or cached ``features``)."""
+        normed = self._standardised(batch["features"] if "features" in batch else self.encode(batch))
+        return torch.stack([head(fusion(normed)) for fusion, head in self.member_pairs()], dim=-1)
+
     def head(self, features: Mapping[str, Tensor]) -> Tensor:
-        """Standardise, fuse and apply the temporal head: ``{slot: [B, T, D]} → [B]``."""
-        normed = {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
-        return self.temporal(self.fusion(normed))
+        """Standardise, fuse and apply the temporal head (the members' mean): ``{slot: [B, T, D]} → [B]``."""
+        normed = self._standardised(features)
+        if not self.more_members:
+            return self.temporal(self.fusion(normed))
+        return torch.stack([head(fusion(normed)) for fusion, head in self.member_pairs()]).mean(dim=0)
 
     def head_outputs(self, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
         """Like :meth:`head`, plus each uncertainty and axis head's output: ``{"force": [B], "log_scale": [B],
         "force_x": [B], …}`` (normalised units), the fusion computed once."""
-        normed = {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
-        fused = self.fusion(normed)
+        if self.more_members:  # an ensemble has no extra heads (checked when built)
+            return {"force": self.head(features)}
+        fused = self.fusion(self._standardised(features))
         extra = {**self.uncertainty_heads, **self.axis_heads}
         return {"force": self.temporal(fused), **{k: h(fused) for k, h in extra.items()}}
 
@@ -226,22 +269,24 @@ class ForceEstimator(nn.Module):
         Each frame is encoded once; the head's ``forward_clip`` (or, for heads without one, the head on
         every window of the clip) predicts all centres.
         """
-        features = self.encode_real_frames(batch)
-        fused = self.fusion(
-            {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
-        )
-        clip = getattr(self.temporal, "forward_clip", None)
+        features = self._standardised(self.encode_real_frames(batch))
+        outs = [self._clip_head(fusion(features), head, batch) for fusion, head in self.member_pairs()]
+        return outs[0] if len(outs) == 1 else torch.stack(outs).mean(dim=0)
+
+    def _clip_head(self, fused: Tensor, head: TemporalHead, batch: Mapping[str, Tensor]) -> Tensor:
+        """One member's head over every centre of fused clips ``[B, L, D]`` (real centres only with ``valid``)."""
+        clip = getattr(head, "forward_clip", None)
         if callable(clip) and "valid" not in batch:
             return clip(fused)
         b, length, d = fused.shape
         w = int(self.temporal.receptive_field)
         windows = fused.unfold(1, w, 1).permute(0, 1, 3, 2).reshape(b, length - w + 1, w, d)
         if "valid" not in batch:
-            return self.temporal(windows.reshape(-1, w, d)).reshape(b, length - w + 1)
+            return head(windows.reshape(-1, w, d)).reshape(b, length - w + 1)
         # only the real centres' windows reach the head, so padding never enters its BatchNorm statistics
         valid = batch["valid"]
         out = fused.new_zeros(valid.shape)
-        out[valid] = self.temporal(windows[valid]).to(out.dtype)
+        out[valid] = head(windows[valid]).to(out.dtype)
         return out
 
     def forward_sequence(self, features: Mapping[str, Tensor]) -> Tensor:
@@ -258,18 +303,20 @@ class ForceEstimator(nn.Module):
                 f"forward_sequence: no features for encoder slot(s) {missing}; give {{slot: [B, L, D]}} "
                 f"for every slot of model.encoders ({sorted(self.encoders)})"
             )
-        fused = self._fused_sequence(features)
+        normed = self._standardised(features)
         w = int(self.temporal.receptive_field)
-        if fused.shape[1] < w:
+        length = next(iter(normed.values())).shape[1]
+        if length < w:
             raise ValueError(
                 f"forward_sequence: a sequence needs at least {w} frames (the head's receptive field), "
-                f"got {fused.shape[1]}"
+                f"got {length}"
             )
-        return self._head_sequence(self.temporal, fused)
+        outs = [self._head_sequence(head, fusion(normed)) for fusion, head in self.member_pairs()]
+        return outs[0] if len(outs) == 1 else torch.stack(outs).mean(dim=0)
 
     def _fused_sequence(self, features: Mapping[str, Tensor]) -> Tensor:
         """Standardise and fuse raw features ``{slot: [B, L, D]}`` → ``[B, L, fusion.out_dim]``."""
-        return self.fusion({slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders})
+        return self.fusion(self._standardised(features))
 
     def _head_sequence(self, head: nn.Module, fused: Tensor) -> Tensor:
         """One head over every window of fused sequences ``[B, L, D]`` → ``[B, L − rf + 1]``: its own

@@ -335,3 +335,26 @@ def test_the_image_change_slot_exports_uint8_frame_and_rest_image_pairs(tmp_path
     force = backend.head({"rgb": backend.encode("rgb", frames.reshape(10, 6, 48, 48)).reshape(2, 5, -1)})
     with torch.no_grad():
         assert (force - module({"rgb_change": frames})).abs().max() <= TOL
+
+
+def test_an_ensemble_exports_as_one_head_graph_of_the_members_mean(tmp_path):
+    """model.members=3: the head graph holds every member and gives their mean, as the torch module does."""
+    model = {
+        "encoders": {"deformation": {"name": "deformation_histogram"}},
+        "fusion": {"name": "attention", "d_model": 16, "n_heads": 2},
+        "temporal": {"name": "tcn", "window": 15},
+        "members": 3,
+    }
+    ckpt = tmp_path / "ensemble.ckpt"
+    module = save_checkpoint(ckpt, model)
+    manifest = export_checkpoint(
+        ckpt, tmp_path / "onnx", shapes={"deformation": [2, 24, 24]}, runs=1, threads=1
+    )
+    assert manifest["head"]["onnx_max_abs_diff"] <= TOL
+    backend = OnnxBackend(tmp_path / "onnx", threads=1)
+    features = {"deformation": torch.rand(4, 15, module.estimator.out_dims["deformation"])}
+    with torch.no_grad():
+        members = module.estimator.member_outputs({"features": features})
+        expected = members.mean(-1) * module.target_std + module.target_mean
+        assert not torch.allclose(members[:, 0], members[:, 1])
+        assert (backend.head(features) - expected).abs().max() <= TOL
