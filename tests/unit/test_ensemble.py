@@ -112,3 +112,16 @@ def test_an_ensemble_trains_checkpoints_and_streams_as_one_model(compose):
     assert len(streamed) == 60 - 14  # one force per frame once the 15-frame window is full
     reference = window_module_forces(module, rec)[: len(streamed)]
     torch.testing.assert_close(torch.tensor(streamed), reference.float(), rtol=1e-4, atol=1e-3)
+
+
+def test_the_ensemble_bench_reports_each_member_count_beside_one():
+    import importlib.util
+
+    from tests.conftest import REPO
+
+    spec = importlib.util.spec_from_file_location("ensemble_head", REPO / "bench" / "ensemble_head.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    result = bench.ensemble_head_cost(members=(1, 2), repeats=1)
+    assert set(result) == {"1", "2"} and result["1"]["stream_ratio"] == 1.0
+    assert all(v["stream_head_ms"] > 0 and v["train_step_ms"] > 0 for v in result.values())

@@ -1,0 +1,86 @@
+"""What ``model.members`` costs a live stream and a training step: the head of change_dh_attention_tcn_lite
+(attention fusion over EfficientNet-Lite0's 1280 features and the 13-bin histogram, then the TCN) with 1, 3
+and 5 members, side by side in one run.
+
+    python bench/ensemble_head.py [--repeats 50] [--threads 1]
+
+Stream: one 15-frame window per call, as ``StreamingPredictor`` calls the head once per frame. Train: a
+forward and backward of a 32-window batch through every member's own loss. Medians of ``repeats`` timed
+calls after a warm-up; the encoders are not timed (they run once per frame whatever the member count).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import torch
+
+from forcevision.models.estimator import ForceEstimator
+
+ENCODERS = {
+    "rgb": {"name": "efficientnet_lite0", "pretrained": False, "input": "rgb_change"},
+    "deformation": {"name": "deformation_histogram"},
+}
+
+
+def _median_ms(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times)
+
+
+def _cost(members: int, repeats: int) -> dict[str, float]:
+    """One member count: the stream's head call (ms, one window) and a training step (ms, batch 32)."""
+    torch.manual_seed(0)
+    est = ForceEstimator(ENCODERS, {"name": "attention"}, {"name": "tcn"}, seed=0, members=members)
+    window = {slot: torch.randn(1, 15, d) for slot, d in est.out_dims.items()}
+    batch = {"features": {slot: torch.randn(32, 15, d) for slot, d in est.out_dims.items()}}
+    heads = [p for pair in est.member_pairs() for part in pair for p in part.parameters()]
+    est.eval()
+    with torch.inference_mode():
+        stream_ms = _median_ms(lambda: est.head(window), repeats)
+    est.train()
+
+    def step() -> None:
+        est.member_outputs(batch).square().mean().backward()
+        for p in heads:
+            p.grad = None
+
+    return {"stream_head_ms": stream_ms, "train_step_ms": _median_ms(step, max(5, repeats // 5))}
+
+
+def ensemble_head_cost(
+    members: tuple[int, ...] = (1, 3, 5), repeats: int = 50
+) -> dict[str, dict[str, float]]:
+    """Per member count: :func:`_cost`, and its ratio to the first count's."""
+    out = {str(k): _cost(k, repeats) for k in members}
+    base = out[str(members[0])]
+    for row in out.values():
+        row["stream_ratio"] = row["stream_head_ms"] / base["stream_head_ms"]
+        row["train_ratio"] = row["train_step_ms"] / base["train_step_ms"]
+    return out
+
+
+def main() -> None:
+    """Command line: print :func:`ensemble_head_cost` as JSON."""
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default)")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    result = ensemble_head_cost(repeats=args.repeats)
+    print(json.dumps({"threads": torch.get_num_threads(), "members": result}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
