@@ -71,9 +71,9 @@ class ForceEstimator(nn.Module):
     ``members`` (``model.members``): a deep ensemble of that many (fusion, temporal head) pairs over the
     same encoders and standardisers, each with its own initial weights from the training seed's RNG stream.
     The force is the members' mean, so streaming and export see one model; training gives every member
-    its own loss (:meth:`member_outputs`), so members stay independent rather than co-adapting. Averaging
-    members that differ by their initialisation alone cancels the seed-to-seed spread of a single head
-    (docs/results.md, "Deep ensembles").
+    its own loss (:meth:`member_outputs`), so members stay independent rather than co-adapting. Members share
+    the batches and the early-stopping epoch; what averaging them buys is measured in docs/results.md
+    ("Deep ensembles").
     """
 
     def __init__(
@@ -216,6 +216,7 @@ class ForceEstimator(nn.Module):
         return [(self.fusion, self.temporal)] + [(m["fusion"], m["temporal"]) for m in self.more_members]
 
     def _standardised(self, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
+        """Raw features ``{slot: [B, T, D]}`` in the standardisers' units (training-frame statistics)."""
         return {slot: self.standardisers[slot](features[slot].float()) for slot in self.encoders}
 
     def member_outputs(self, batch: Mapping[str, Tensor]) -> Tensor:
