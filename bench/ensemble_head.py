@@ -13,27 +13,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
 
 import torch
 
+from forcevision.bench import _median_ms
 from forcevision.models.estimator import ForceEstimator
 
 ENCODERS = {
     "rgb": {"name": "efficientnet_lite0", "pretrained": False, "input": "rgb_change"},
     "deformation": {"name": "deformation_histogram"},
 }
-
-
-def _median_ms(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(times)
 
 
 def _cost(members: int, repeats: int) -> dict[str, float]:
