@@ -184,6 +184,8 @@ def write_results(
     out = {"markdown": atomic_write_text(sweep_dir / "results.md", markdown)}
     if check is not None:
         out["ordering"] = atomic_write_text(sweep_dir / "ordering.json", json.dumps(check, indent=2) + "\n")
+    else:  # no stale check from an earlier build of the same sweep
+        (sweep_dir / "ordering.json").unlink(missing_ok=True)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["model"], lineterminator="\n")
     writer.writeheader()

@@ -103,7 +103,6 @@ def test_rebuilding_a_sweep_adds_the_check_its_multirun_config_names(tmp_path):
     # a sweep over a subset of the models says the check was skipped, and why, instead of failing
     for job in ("3", "4"):
         (sweep / job / "metrics.json").unlink()
-    (sweep / "ordering.json").unlink()
     assert main([f"sweep_dir={sweep}", f"hydra.run.dir={tmp_path / 'run'}"]) == 0
     assert (
         "not checked: paper ordering: the sweep has no test results for ['both_concat', 'both_attention']"
