@@ -206,6 +206,9 @@ class ForceLitModule(L.LightningModule):
                 )
             return pred, info
         info = {k: batch[k] for k in ("force", "force_xy", "frame", "t", "recording") if k in batch}
+        if self.estimator.more_members:  # an ensemble: the members' mean, and each member for its own loss
+            info["members"] = self.estimator.member_outputs(batch)  # [B, K]
+            return info["members"].mean(dim=-1), info
         if self.estimator.uncertainty == "none" and not self.estimator.axis_heads:
             return self.estimator(batch), info
         outputs = self.estimator.outputs(batch)
@@ -235,18 +238,12 @@ class ForceLitModule(L.LightningModule):
         An ensemble (``model.members > 1``) is trained with the mean of its members' own losses, and scored by
         the loss of their mean prediction; both use the same forward pass.
         """
-        members_n = None
-        if self.estimator.more_members and "valid" not in batch:
-            members_n = self.estimator.member_outputs(batch)  # [B, K]
-            pred_n = members_n.mean(dim=-1)
-            info = {k: batch[k] for k in ("force", "frame", "t", "recording") if k in batch}
-        else:
-            pred_n, info = self._normalised(batch)
+        pred_n, info = self._normalised(batch)
         force = info["force"].float()
         target_n = (force - self.target_mean) / self.target_std
-        if members_n is not None and self.training:
+        if "members" in info and self.training:
             # every member against the target, not their mean: independent members, not one co-adapted sum
-            trained = members_n.reshape(*target_n.shape, -1)
+            trained = info["members"].reshape(*target_n.shape, -1)
             target_k = target_n.unsqueeze(-1).expand_as(trained)
         else:
             trained, target_k = pred_n, target_n

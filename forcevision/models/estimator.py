@@ -48,6 +48,11 @@ def _seeded(seed: int | None, slot: str, build: Any) -> Any:
         return build()
 
 
+def _mean(outputs: list[Tensor]) -> Tensor:
+    """The ensemble members' mean output (one member's output as it is)."""
+    return outputs[0] if len(outputs) == 1 else torch.stack(outputs).mean(dim=0)
+
+
 #: model.uncertainty: what a head gives besides the force, each from its own copy of the temporal head
 UNCERTAINTY_OUTPUTS = {"none": (), "gaussian": ("log_scale",), "quantile": ("lower", "upper")}
 #: model.target: the force axes predicted. The force head gives z (the recordings' ``force_axis``); ``xyz`` adds
@@ -95,7 +100,6 @@ class ForceEstimator(nn.Module):
                 f"model.members={members}: an ensemble needs model.uncertainty=none and model.target=z "
                 f"(got uncertainty={uncertainty}, target={target})"
             )
-        self.members = members
         if target not in TARGET_OUTPUTS:
             raise ValueError(f"model.target: unknown '{target}'; valid: {', '.join(TARGET_OUTPUTS)}")
         self.target = target
@@ -211,6 +215,11 @@ class ForceEstimator(nn.Module):
             out[slot] = enc(x.reshape(b * t, *x.shape[2:])).reshape(b, t, -1)
         return out
 
+    @property
+    def members(self) -> int:
+        """How many (fusion, temporal head) pairs the ensemble has (1: a plain model)."""
+        return 1 + len(self.more_members)
+
     def member_pairs(self) -> list[tuple[Fusion, TemporalHead]]:
         """(fusion, temporal head) of every ensemble member; one pair for ``members=1``."""
         return [(self.fusion, self.temporal)] + [(m["fusion"], m["temporal"]) for m in self.more_members]
@@ -226,10 +235,9 @@ class ForceEstimator(nn.Module):
 
     def head(self, features: Mapping[str, Tensor]) -> Tensor:
         """Standardise, fuse and apply the temporal head (the members' mean): ``{slot: [B, T, D]} → [B]``."""
-        normed = self._standardised(features)
         if not self.more_members:
-            return self.temporal(self.fusion(normed))
-        return torch.stack([head(fusion(normed)) for fusion, head in self.member_pairs()]).mean(dim=0)
+            return self.temporal(self.fusion(self._standardised(features)))
+        return self.member_outputs({"features": features}).mean(dim=-1)
 
     def head_outputs(self, features: Mapping[str, Tensor]) -> dict[str, Tensor]:
         """Like :meth:`head`, plus each uncertainty and axis head's output: ``{"force": [B], "log_scale": [B],
@@ -271,8 +279,7 @@ class ForceEstimator(nn.Module):
         every window of the clip) predicts all centres.
         """
         features = self._standardised(self.encode_real_frames(batch))
-        outs = [self._clip_head(fusion(features), head, batch) for fusion, head in self.member_pairs()]
-        return outs[0] if len(outs) == 1 else torch.stack(outs).mean(dim=0)
+        return _mean([self._clip_head(fusion(features), head, batch) for fusion, head in self.member_pairs()])
 
     def _clip_head(self, fused: Tensor, head: TemporalHead, batch: Mapping[str, Tensor]) -> Tensor:
         """One member's head over every centre of fused clips ``[B, L, D]`` (real centres only with ``valid``)."""
@@ -312,8 +319,7 @@ class ForceEstimator(nn.Module):
                 f"forward_sequence: a sequence needs at least {w} frames (the head's receptive field), "
                 f"got {length}"
             )
-        outs = [self._head_sequence(head, fusion(normed)) for fusion, head in self.member_pairs()]
-        return outs[0] if len(outs) == 1 else torch.stack(outs).mean(dim=0)
+        return _mean([self._head_sequence(head, fusion(normed)) for fusion, head in self.member_pairs()])
 
     def _fused_sequence(self, features: Mapping[str, Tensor]) -> Tensor:
         """Standardise and fuse raw features ``{slot: [B, L, D]}`` → ``[B, L, fusion.out_dim]``."""
