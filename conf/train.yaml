@@ -31,6 +31,10 @@ loss: mse            # mse | l1 | huber
 # | inverse_bin (w ∝ 1 / training count of the |F| bin, bins of metrics.bin_width, mean 1, capped at 10)
 loss_weighting: none
 loss_weight_scale: 20.0   # newtons, for loss_weighting=magnitude
+# deep ensembles (model.members > 1): each member trains on its own Poisson(1) bootstrap of the training windows,
+# resampled in blocks of this many consecutive frames of each recording (bagging; forcevision/lit/bootstrap.py);
+# null → the members share every batch and differ only in their initial weights
+member_bootstrap: null
 normalise_target: true
 # a NaN or Inf in a frame, target, cached feature or the training loss: stop (an error naming the recording and
 # frame, or the batch and step) | skip (drop the windows that read it, skip the step; counted in metrics.json)

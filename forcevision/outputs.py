@@ -101,13 +101,16 @@ PREDICTION_COLUMNS = ("split", "recording", "frame", "t", "reference", "predicti
 INTERVAL_COLUMNS = ("lower", "upper", "scale", "lower_raw", "upper_raw")
 #: written after those when the rows carry them (model.target=xyz): the x and y forces, reference and predicted
 AXIS_COLUMNS = ("reference_x", "reference_y", "prediction_x", "prediction_y")
+#: written last when the rows carry it (model.members > 1): the members' standard deviation (N), their disagreement
+ENSEMBLE_COLUMNS = ("member_std",)
 
 
 def write_predictions(path: str | os.PathLike[str], rows: Iterable[Mapping[str, Any]]) -> Path:
     """predictions.csv with one row per evaluated frame (its interval where one was calibrated, its x and y
-    forces for a 3-axis model)."""
+    forces for a 3-axis model, an ensemble's member spread)."""
     rows = list(rows)
-    columns = PREDICTION_COLUMNS + tuple(c for c in INTERVAL_COLUMNS + AXIS_COLUMNS if rows and c in rows[0])
+    extra = INTERVAL_COLUMNS + AXIS_COLUMNS + ENSEMBLE_COLUMNS
+    columns = PREDICTION_COLUMNS + tuple(c for c in extra if rows and c in rows[0])
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     writer.writeheader()

@@ -260,6 +260,8 @@ def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
         },
         estimator=estimator,
         on_nan=str(cfg.get("on_nan", "stop")),
+        member_bootstrap=cfg.get("member_bootstrap"),
+        bootstrap_seed=int(cfg.seed),
     )
     # training randomness (shuffles, dropout) starts from the seed whatever assembly drew: a cold feature
     # cache (extraction DataLoaders draw seeds) and a warm one then train the same model

@@ -50,11 +50,13 @@ def prediction_rows(
     predictions: Mapping[str, Sequence[Mapping[str, Tensor]]], recording_names: Sequence[str]
 ) -> list[dict[str, Any]]:
     """One row per evaluated window (split, recording, frame, t, reference, prediction; the x and y forces of a
-    3-axis model; what an uncertainty head gave), in split order."""
+    3-axis model; what an uncertainty head gave; an ensemble's member spread), in split order."""
     rows = []
     for split, chunks in predictions.items():
         for chunk in chunks:
-            extra = {k: chunk[k].tolist() for k in ("scale", "lower_raw", "upper_raw") if k in chunk}
+            extra = {
+                k: chunk[k].tolist() for k in ("scale", "lower_raw", "upper_raw", "member_std") if k in chunk
+            }
             for key in ("reference", "prediction"):  # model.target=xyz: the x and y forces too
                 if f"{key}_xy" in chunk:
                     xy = chunk[f"{key}_xy"].reshape(-1, 2)

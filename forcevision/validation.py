@@ -701,6 +701,9 @@ def check_composition(cfg: Any) -> None:
             f"model.members={model['members']} needs train_mode=staged (each member's own loss is computed on "
             "window batches); set train_mode=staged or model.members=1"
         )
+    from forcevision.lit.bootstrap import check_member_bootstrap
+
+    check_member_bootstrap(cfg.get("member_bootstrap"), int(model.get("members", 1) or 1))
     recordings = recording_summaries(data)
     if not recordings or not model.get("encoders") or not model.get("temporal"):
         return

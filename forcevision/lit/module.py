@@ -15,6 +15,7 @@ import torch
 from torch import Tensor, nn
 from torchmetrics import MeanMetric
 
+from forcevision.lit.bootstrap import block_bootstrap_counts, check_member_bootstrap
 from forcevision.metrics import ForceMetrics, inverse_bin_weights, summarise
 from forcevision.models.estimator import ForceEstimator
 from forcevision.numerics import NumericalFaultError, check_on_nan
@@ -94,6 +95,11 @@ class ForceLitModule(L.LightningModule):
     extraction's precision (``extract_precision``, ``"32"`` or ``"bf16"``) so that evaluation extracts
     features the same way.
 
+    ``member_bootstrap`` (an ensemble, ``model.members > 1``, only): each member's training loss counts every
+    window as often as a Poisson(1) block bootstrap of the training windows says (blocks of that many frames
+    of each recording, drawn from ``bootstrap_seed``; :mod:`forcevision.lit.bootstrap`), so the members fit
+    different resamples of the data (bagging) rather than the same batches. None: they share the data.
+
     ``on_nan`` (``stop`` | ``skip``; a training policy, not saved in the checkpoint): a training step whose
     loss is NaN or Inf raises :class:`~forcevision.numerics.NumericalFaultError` naming the batch and the
     global step, or is skipped (no backward, no optimiser step) and counted in ``skipped_steps``.
@@ -110,6 +116,8 @@ class ForceLitModule(L.LightningModule):
         provenance: Mapping[str, Any] | None = None,
         estimator: ForceEstimator | None = None,
         on_nan: str = "stop",
+        member_bootstrap: int | None = None,
+        bootstrap_seed: int = 0,
     ) -> None:
         super().__init__()
         stats = targets if isinstance(targets, TargetStatistics) else TargetStatistics.from_mapping(targets)
@@ -125,6 +133,8 @@ class ForceLitModule(L.LightningModule):
                 "loss_weight_scale": loss_weight_scale,
                 "targets": stats.to_dict(),
                 "provenance": {**PROVENANCE_DEFAULTS, **dict(provenance or {})},
+                "member_bootstrap": member_bootstrap,
+                "bootstrap_seed": int(bootstrap_seed),
             }
         )
         if loss not in LOSSES:
@@ -157,6 +167,8 @@ class ForceLitModule(L.LightningModule):
         self.loss_weighting = loss_weighting
         self.loss_weight_scale = scale
         self.on_nan = check_on_nan(on_nan)
+        self.member_bootstrap = check_member_bootstrap(member_bootstrap, self.estimator.members)
+        self.bootstrap_seed = int(bootstrap_seed)
         self.skipped_steps = 0  # training steps skipped for a non-finite loss (on_nan=skip)
         #: the split-conformal interval calibration (forcevision/intervals.py), fitted on val after training
         #: and saved with the checkpoint, so predict and stream give the same intervals
@@ -241,25 +253,33 @@ class ForceLitModule(L.LightningModule):
         pred_n, info = self._normalised(batch)
         force = info["force"].float()
         target_n = (force - self.target_mean) / self.target_std
+        counts = None
         if "members" in info and self.training:
             # every member against the target, not their mean: independent members, not one co-adapted sum
             trained = info["members"].reshape(*target_n.shape, -1)
             target_k = target_n.unsqueeze(-1).expand_as(trained)
+            if weighted and self.member_bootstrap is not None:  # the training loss: each member its resample
+                counts = self._bootstrap_counts(info, trained.shape[-1]).reshape(trained.shape)
         else:
             trained, target_k = pred_n, target_n
-        if weighted and self.loss_weighting != "none":
+        if (weighted and self.loss_weighting != "none") or counts is not None:
             if trained.shape != target_k.shape and trained.numel() == target_k.numel():
                 trained = trained.reshape(target_k.shape)
             per_sample = self.sample_loss_fn(trained, target_k)
+            if counts is not None:  # E[count] = 1: the loss keeps its scale, each member its own windows
+                per_sample = per_sample * counts.to(per_sample.dtype)
             if per_sample.dim() > force.dim():
                 per_sample = per_sample.mean(dim=-1)
-            w = sample_weights(
-                force,
-                self.loss_weighting,
-                scale=self.loss_weight_scale,
-                bin_width=self.targets.bin_width,
-                bin_weights=self.bin_weights,
-            ).to(per_sample.dtype)
+            if self.loss_weighting == "none":
+                w = torch.ones_like(per_sample)
+            else:
+                w = sample_weights(
+                    force,
+                    self.loss_weighting,
+                    scale=self.loss_weight_scale,
+                    bin_width=self.targets.bin_width,
+                    bin_weights=self.bin_weights,
+                ).to(per_sample.dtype)
             data_loss = (w * per_sample).sum() / w.sum().clamp(min=torch.finfo(w.dtype).tiny)
         else:
             data_loss = self.loss_fn(trained, target_k)
@@ -269,6 +289,18 @@ class ForceLitModule(L.LightningModule):
         if "uncertainty" in info:
             loss = loss + self._uncertainty_loss(pred_n.detach(), target_n, info["uncertainty"])
         return loss, pred_n * self.target_std + self.target_mean, info
+
+    def _bootstrap_counts(self, info: Mapping[str, Tensor], members: int) -> Tensor:
+        """Each window's Poisson(1) block-bootstrap count for each member, ``[B, members]``."""
+        if "frame" not in info or "recording" not in info:
+            raise ValueError(
+                f"member_bootstrap={self.member_bootstrap}: the batch has no 'frame' or 'recording' to place "
+                "its windows in the resample (window batches of the data module carry both)"
+            )
+        recording = info["recording"].reshape(info["frame"].shape)
+        return block_bootstrap_counts(
+            self.bootstrap_seed, members, recording, info["frame"], self.member_bootstrap
+        )
 
     def _tangential_loss(self, info: Mapping[str, Tensor]) -> Tensor:
         """The axis heads' loss (model.target=xyz): the same loss on the x and y forces, each normalised by its
@@ -420,6 +452,15 @@ class ForceLitModule(L.LightningModule):
                         for k, v in self.uncertainty_in_newtons(info["uncertainty"]).items()
                     }
                     if "uncertainty" in info
+                    else {}
+                ),
+                # an ensemble's disagreement: the members' standard deviation, N
+                **(
+                    {
+                        "member_std": info["members"].detach().float().std(dim=-1).reshape(pred.shape).cpu()
+                        * self.target_std.cpu()
+                    }
+                    if "members" in info
                     else {}
                 ),
                 **(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+
 import pytest
 import torch
 
@@ -106,6 +108,10 @@ def test_an_ensemble_trains_checkpoints_and_streams_as_one_model(compose):
     module = load_checkpoint(pipeline.run_output_dir(cfg) / "checkpoints" / "best.ckpt")
     assert module.estimator.members == 3 and len(module.estimator.more_members) == 2
     assert metrics["test"]["mae"] > 0
+    with open(pipeline.run_output_dir(cfg) / "predictions.csv") as f:
+        rows = list(csv.DictReader(f))
+    spread = [float(r["member_std"]) for r in rows]  # the members' disagreement per frame, in newtons
+    assert len(spread) == len(rows) > 0 and all(s >= 0 for s in spread) and max(spread) > 0
     rec = pipeline.assemble(cfg).datamodule.recordings[0]
     stream = StreamingPredictor(TorchBackend(module))
     streamed = [p.force for i in range(60) if (p := stream.push(recording_frame(rec, i))) is not None]
@@ -125,3 +131,65 @@ def test_the_ensemble_bench_reports_each_member_count_beside_one():
     result = bench.ensemble_head_cost(members=(1, 2), repeats=1)
     assert set(result) == {"1", "2"} and result["1"]["stream_ratio"] == 1.0
     assert all(v["stream_head_ms"] > 0 and v["train_step_ms"] > 0 for v in result.values())
+
+
+def test_block_bootstrap_counts_are_poisson_per_block_and_member():
+    """Counts depend on (seed, member, recording, block) only, and over many blocks they are Poisson(1)."""
+    from forcevision.lit.bootstrap import block_bootstrap_counts
+
+    frames = torch.arange(200_000)
+    recording = torch.zeros_like(frames)
+    counts = block_bootstrap_counts(7, 3, recording, frames, block=1)
+    assert counts.shape == (200_000, 3) and counts.dtype == torch.float32
+    for k in range(3):  # Poisson(1): mean 1, variance 1, P(0) = e^-1
+        c = counts[:, k]
+        assert abs(c.mean().item() - 1) < 0.01 and abs(c.var().item() - 1) < 0.02
+        assert abs((c == 0).float().mean().item() - 0.3679) < 0.005
+    assert (counts[:, 0] != counts[:, 1]).float().mean() > 0.5  # members resample independently
+    # one count per block of 15 frames, the same for every window whose centre lies in it, in every call
+    blocks = block_bootstrap_counts(7, 2, torch.zeros(60, dtype=torch.long), torch.arange(60), block=15)
+    assert torch.equal(
+        blocks, block_bootstrap_counts(7, 2, torch.zeros(60, dtype=torch.long), torch.arange(60), 15)
+    )
+    assert all(torch.equal(blocks[i], blocks[15 * (i // 15)]) for i in range(60))
+    other_seed = block_bootstrap_counts(8, 2, recording[:3000], frames[:3000], block=1)
+    other_rec = block_bootstrap_counts(7, 2, recording[:3000] + 1, frames[:3000], block=1)
+    assert not torch.equal(other_seed, counts[:3000, :2]) and not torch.equal(other_rec, counts[:3000, :2])
+
+
+def test_member_bootstrap_weights_each_members_loss_by_its_own_counts(compose):
+    """A member's training gradient is its own count-weighted error: windows it did not draw give it none."""
+    cfg = compose(["experiment=state_tcn_liver", "debug=fast", "model.members=2", "member_bootstrap=1"])
+    module = pipeline.assemble(cfg).module
+    module.train()
+    batch = {
+        "features": {slot: torch.randn(40, 15, d) for slot, d in module.estimator.out_dims.items()},
+        "force": torch.randn(40) * 10,
+        "frame": torch.arange(40),
+        "t": torch.arange(40),
+        "recording": torch.zeros(40, dtype=torch.long),
+    }
+    counts = module._bootstrap_counts(batch, 2)
+    assert (counts == 0).any() and (counts[:, 0] != counts[:, 1]).any()
+    loss, _, _ = module._normalised_loss(batch, weighted=True)
+    members = module.estimator.member_outputs(batch)
+    target = ((batch["force"] - module.target_mean) / module.target_std)[:, None]
+    torch.testing.assert_close(
+        loss, ((members - target) ** 2 * counts).mean() + 1e-3 * module.estimator.extra_loss()
+    )
+    # validation (weighted=False) and evaluation see the plain loss of the mean
+    plain, _, _ = module._normalised_loss(batch)
+    torch.testing.assert_close(plain, ((members - target) ** 2).mean() + 1e-3 * module.estimator.extra_loss())
+
+
+def test_member_bootstrap_needs_an_ensemble_and_a_block_length(compose):
+    with pytest.raises(ValueError, match="member_bootstrap=15 resamples .* model.members=1"):
+        pipeline.run(compose(["experiment=state_tcn_liver", "debug=fast", "member_bootstrap=15"]))
+    with pytest.raises(ValueError, match="member_bootstrap: expected null or a positive number of frames"):
+        pipeline.run(
+            compose(["experiment=state_tcn_liver", "debug=fast", "model.members=2", "member_bootstrap=0"])
+        )
+    metrics = pipeline.run(
+        compose(["experiment=state_tcn_liver", "debug=fast", "model.members=2", "member_bootstrap=15"])
+    )
+    assert metrics["test"]["mae"] > 0
