@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml plugins/forcevision-setnets/pyproject.toml
 install: $(STAMP)
 
 run: install
-	$(PYTHON) -m forcevision experiment=contact_tcn_liver
+	$(PYTHON) -m forcevision experiment=contact_tcn_ensemble_liver
 
 test: install
 	$(PYTHON) -m pytest -q -m "not slow"

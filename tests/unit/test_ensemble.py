@@ -128,9 +128,10 @@ def test_the_ensemble_bench_reports_each_member_count_beside_one():
     spec = importlib.util.spec_from_file_location("ensemble_head", REPO / "bench" / "ensemble_head.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    result = bench.ensemble_head_cost(members=(1, 2), repeats=1)
-    assert set(result) == {"1", "2"} and result["1"]["stream_ratio"] == 1.0
-    assert all(v["stream_head_ms"] > 0 and v["train_step_ms"] > 0 for v in result.values())
+    for head in bench.HEADS:
+        result = bench.ensemble_head_cost(members=(1, 2), repeats=1, head=head)
+        assert set(result) == {"1", "2"} and result["1"]["stream_ratio"] == 1.0
+        assert all(v["stream_head_ms"] > 0 and v["train_step_ms"] > 0 for v in result.values())
 
 
 def test_block_bootstrap_counts_are_poisson_per_block_and_member():

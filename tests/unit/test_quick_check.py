@@ -109,7 +109,7 @@ def test_quickstart_quotes_the_current_defaults_and_results():
     data = yaml.safe_load((ROOT / "conf/data/synthetic.yaml").read_text())
     quoted = re.search(r"\((\d+)/(\d+)/(\d+) % of the target frames\)", text)
     assert quoted and [int(q) / 100 for q in quoted.groups()] == data["split"]["fractions"]
-    assert "experiment=contact_tcn_liver" in (ROOT / "Makefile").read_text()
+    assert "experiment=contact_tcn_ensemble_liver" in (ROOT / "Makefile").read_text()
     result = re.search(r"test MAE ([\d.]+) ± ([\d.]+) N against ([\d.]+) N for the median", text)
     results = (ROOT / "docs/results.md").read_text()
     main_row = re.search(r"\| contact_tcn .*?\| 3 \| \*\*([\d.]+) ± ([\d.]+)\*\*", results)
