@@ -65,7 +65,9 @@ def test_experiment_fast_dev_run(experiment, compose, tmp_path):
     header = (out / "predictions.csv").read_text().splitlines()[0]
     axes = ",reference_x,reference_y,prediction_x,prediction_y" if cfg.model.target == "xyz" else ""
     spread = ",member_std" if int(cfg.model.get("members", 1)) > 1 else ""  # an ensemble's disagreement
-    assert header == "split,recording,frame,t,reference,prediction,lower,upper" + axes + spread  # + the interval
+    assert (
+        header == "split,recording,frame,t,reference,prediction,lower,upper" + axes + spread
+    )  # + the interval
     assert ("xyz" in written["test"]) == (cfg.model.target == "xyz")
     assert "name: " in (out / "config.yaml").read_text()
 
