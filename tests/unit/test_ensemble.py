@@ -18,6 +18,20 @@ def _members(est: ForceEstimator, features: dict) -> torch.Tensor:
     return torch.stack([head(fusion(est._standardised(features))) for fusion, head in est.member_pairs()], -1)
 
 
+def _training_module_and_batch(compose, overrides: list[str], n: int):
+    """A state_tcn ensemble module in training mode and a batch of ``n`` random cached-feature windows."""
+    module = pipeline.assemble(compose(["experiment=state_tcn_liver", "debug=fast", *overrides])).module
+    module.train()
+    batch = {
+        "features": {slot: torch.randn(n, 15, d) for slot, d in module.estimator.out_dims.items()},
+        "force": torch.randn(n) * 10,
+        "frame": torch.arange(n),
+        "t": torch.arange(n),
+        "recording": torch.zeros(n, dtype=torch.long),
+    }
+    return module, batch
+
+
 def test_one_member_is_the_plain_model_and_more_start_from_their_own_weights():
     torch.manual_seed(3)
     plain = ForceEstimator(ENC, FUS, HEAD, seed=0)
@@ -67,16 +81,7 @@ def test_bad_members_are_clear_errors(compose):
 
 def test_training_gives_each_member_its_own_loss(compose):
     """The gradient a member gets is its own error's, whatever the others predict (not the mean's error)."""
-    cfg = compose(["experiment=state_tcn_liver", "debug=fast", "model.members=2"])
-    module = pipeline.assemble(cfg).module
-    module.train()
-    batch = {
-        "features": {slot: torch.randn(6, 15, d) for slot, d in module.estimator.out_dims.items()},
-        "force": torch.randn(6) * 10,
-        "frame": torch.arange(6),
-        "t": torch.arange(6),
-        "recording": torch.zeros(6, dtype=torch.long),
-    }
+    module, batch = _training_module_and_batch(compose, ["model.members=2"], 6)
     loss, pred, _ = module._normalised_loss(batch)
     loss.backward()
     grads = [p.grad.clone() for p in module.estimator.temporal.parameters()]
@@ -160,16 +165,7 @@ def test_block_bootstrap_counts_are_poisson_per_block_and_member():
 
 def test_member_bootstrap_weights_each_members_loss_by_its_own_counts(compose):
     """A member's training gradient is its own count-weighted error: windows it did not draw give it none."""
-    cfg = compose(["experiment=state_tcn_liver", "debug=fast", "model.members=2", "member_bootstrap=1"])
-    module = pipeline.assemble(cfg).module
-    module.train()
-    batch = {
-        "features": {slot: torch.randn(40, 15, d) for slot, d in module.estimator.out_dims.items()},
-        "force": torch.randn(40) * 10,
-        "frame": torch.arange(40),
-        "t": torch.arange(40),
-        "recording": torch.zeros(40, dtype=torch.long),
-    }
+    module, batch = _training_module_and_batch(compose, ["model.members=2", "member_bootstrap=1"], 40)
     counts = module._bootstrap_counts(batch, 2)
     assert (counts == 0).any() and (counts[:, 0] != counts[:, 1]).any()
     loss, _, _ = module._normalised_loss(batch, weighted=True)
