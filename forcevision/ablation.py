@@ -70,11 +70,24 @@ def collect(sweep_dir: str | Path, split: str = "test") -> list[dict[str, Any]]:
                 "split_method": (metrics.get("split") or {}).get("method"),
                 "overrides": overrides,
                 "metrics": metrics[split],
+                "intervals": _interval_block(metrics.get("intervals"), split),
                 "baselines": {k: v.get(split) for k, v in metrics.get("baselines", {}).items()},
                 "curves": job / "curves.csv",
             }
         )
     return records
+
+
+def _interval_block(intervals: Mapping[str, Any] | None, split: str) -> dict[str, float] | None:
+    """A job's calibrated-interval result on ``split``: nominal coverage, coverage reached, mean width (N)."""
+    block = (intervals or {}).get(split)
+    if not intervals or not block or block.get("coverage") is None:
+        return None
+    return {
+        "nominal": intervals.get("coverage"),
+        "coverage": block["coverage"],
+        "width": block.get("mean_width"),
+    }
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
@@ -112,8 +125,11 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         return f"{name} [{', '.join(tags)}]" if tags else name
 
     groups: dict[str, list[dict[str, Any]]] = {}
+    intervals: dict[str, list[dict[str, float]]] = {}
     for rec in records:
         groups.setdefault(label(rec["model"], rec), []).append(rec["metrics"])
+        if rec.get("intervals"):
+            intervals.setdefault(label(rec["model"], rec), []).append(rec["intervals"])
     for rec in records:
         for name, block in rec["baselines"].items():
             if block:
@@ -129,6 +145,9 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         mae, mae_std = _mean_std([b.get("mae") for b in blocks])
         pom, pom_std = _mean_std([b.get("percent_of_max") for b in blocks])
         r, _ = _mean_std([b.get("pearson_r") for b in blocks])
+        bands = intervals.get(name, [])
+        coverage, coverage_std = _mean_std([b["coverage"] for b in bands])
+        nominal = sorted({b["nominal"] for b in bands if b.get("nominal") is not None})
         rows.append(
             {
                 "model": name,
@@ -138,6 +157,11 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "percent_of_max": pom,
                 "percent_of_max_std": pom_std,
                 "pearson_r": r,
+                # the calibrated interval (metrics.json: intervals) over the runs that have one
+                "interval_nominal": nominal[0] if len(nominal) == 1 else None,
+                "interval_coverage": coverage,
+                "interval_coverage_std": coverage_std,
+                "interval_width": _mean_std([b.get("width") for b in bands])[0],
             }
         )
     return rows
@@ -149,13 +173,28 @@ def to_markdown(rows: Sequence[dict[str, Any]], title: str = "") -> str:
     def f(x: float | None, spec: str) -> str:
         return "—" if x is None else format(x, spec)
 
+    with_intervals = any(r.get("interval_coverage") is not None for r in rows)
+    nominals = {r.get("interval_nominal") for r in rows if r.get("interval_coverage") is not None}
+    nominal = f" ({next(iter(nominals)):.0%} nominal)" if len(nominals) == 1 and None not in nominals else ""
+    head, rule = "| model | runs | MAE (N) | % of max | Pearson r |", "| --- | --- | --- | --- | --- |"
+    if with_intervals:  # the intervals' coverage is quoted beside the error it bounds
+        head += f" interval coverage{nominal} | interval width (N) |"
+        rule += " --- | --- |"
     lines = [f"### {title}", ""] if title else []
-    lines += ["| model | runs | MAE (N) | % of max | Pearson r |", "| --- | --- | --- | --- | --- |"]
+    lines += [head, rule]
     for r in rows:
-        lines.append(
+        line = (
             f"| {r['model']} | {r['runs']} | {f(r['mae'], '.3f')} ± {f(r['mae_std'], '.3f')} | "
             f"{f(r['percent_of_max'], '.2f')} ± {f(r['percent_of_max_std'], '.2f')} | {f(r['pearson_r'], '.3f')} |"
         )
+        if with_intervals:
+            covered = r.get("interval_coverage")
+            line += (
+                " — | — |"
+                if covered is None
+                else f" {covered:.3f} ± {f(r.get('interval_coverage_std'), '.3f')} | {f(r.get('interval_width'), '.1f')} |"
+            )
+        lines.append(line)
     return "\n".join(lines) + "\n"
 
 

@@ -85,6 +85,29 @@ def test_a_split_protocol_axis_is_named_once():
     ]
 
 
+def test_interval_coverage_is_averaged_over_seeds_beside_the_error():
+    def rec(model: str, seed: int, coverage: float | None) -> dict:
+        band = None if coverage is None else {"nominal": 0.9, "coverage": coverage, "width": 10.0 + seed}
+        return {**_rec(model, seed, 1.0), "intervals": band}
+
+    rows = {
+        r["model"]: r
+        for r in summarise([rec("rpctcn", 0, 0.88), rec("rpctcn", 1, 0.92), rec("mine", 0, None)])
+    }
+    assert rows["rpctcn"]["interval_coverage"] == pytest.approx(0.90)
+    assert rows["rpctcn"]["interval_coverage_std"] == pytest.approx(0.04 / 2**0.5)
+    assert (
+        rows["rpctcn"]["interval_width"] == pytest.approx(10.5) and rows["rpctcn"]["interval_nominal"] == 0.9
+    )
+    assert rows["mine"]["interval_coverage"] is None and rows["baseline: median"]["interval_coverage"] is None
+    md = to_markdown(list(rows.values()))
+    assert "| interval coverage (90% nominal) | interval width (N) |" in md
+    assert "| rpctcn | 2 | 1.000 ± 0.000 | 1.00 ± 0.00 | 0.500 | 0.900 ± 0.028 | 10.5 |" in md
+    assert "| mine | 1 | 1.000 ± 0.000 | 1.00 ± 0.00 | 0.500 | — | — |" in md
+    # a sweep without intervals keeps the plain table
+    assert "interval" not in to_markdown(summarise([_rec("rpctcn", 0, 1.0)]))
+
+
 # -- the CLI: one data.margin for every job, and rebuilding a finished sweep's tables ---------------------
 
 
@@ -135,10 +158,13 @@ def test_rebuild_a_finished_sweep_and_clear_errors(tmp_path, capsys):
     (job / ".hydra").mkdir(parents=True)
     (job / ".hydra" / "hydra.yaml").write_text("hydra:\n  runtime:\n    choices:\n      model: rpctcn\n")
     block = {"mae": 1.5, "percent_of_max": 3.0, "pearson_r": 0.9}
-    (job / "metrics.json").write_text(json.dumps({"test": block, "baselines": {"median": {"test": block}}}))
+    intervals = {"coverage": 0.9, "test": {"coverage": 0.875, "mean_width": 12.25}}
+    metrics = {"test": block, "baselines": {"median": {"test": block}}, "intervals": intervals}
+    (job / "metrics.json").write_text(json.dumps(metrics))
     run = f"hydra.run.dir={tmp_path / 'run'}"
     assert main([f"sweep_dir={tmp_path / 'sweep'}", run]) == 0
-    assert "| rpctcn | 1 | 1.500 ± 0.000 |" in (tmp_path / "sweep" / "results.md").read_text()
+    table = (tmp_path / "sweep" / "results.md").read_text()
+    assert "| rpctcn | 1 | 1.500 ± 0.000 | 3.00 ± 0.00 | 0.900 | 0.875 ± 0.000 | 12.2 |" in table
     assert "results markdown:" in capsys.readouterr().out
     assert main([run]) == 1
     assert "sweep: give sweep=<experiment>" in capsys.readouterr().err

@@ -190,6 +190,10 @@ def test_two_trial_optuna_sweep_selects_the_smallest_validation_metric(optuna_sw
     best_metrics = json.loads((trials[best] / "metrics.json").read_text())
     # the validation metric, not the test one
     assert results.best_value != pytest.approx(best_metrics["test"]["mae"])
+    # every multirun ends with the table of its jobs (conf/hydra/default.yaml): a row per trial, baselines beside
+    table = (sweep / "results.md").read_text()
+    assert "| model | runs | MAE (N) |" in table and "interval coverage (90% nominal)" in table
+    assert table.count("| contact_tcn [") == 2 and "| baseline: median" in table
 
     # the best parameters paste onto a plain run's command line (docs/sweeps.md: re-run, then read its test row)
     from forcevision.validation import check_overrides
