@@ -4,8 +4,12 @@ Force in contact follows indentation (Hertz: F ∝ δ^1.5, with viscoelastic rel
 height alone does not give it: the surface under the tip is higher or lower from place to place. The rest
 depth (data/deformation.py, fitted on training frames without labels) gives that surface. Back-projected
 and mapped into the robot's frame with the hand-eye calibration, it is a height map; the indentation of a
-tip is the median rest height in an annulus around the tip (clear of the tool itself, which occludes the
-surface right under it in many frames) minus the tip height. Needs, per recording: robot state whose
+tip is the surface height in an annulus around the tip (clear of the tool itself, which occludes the
+surface right under it in many frames) minus the tip height. The surface height is the median of the ring's
+densest band of heights (:func:`surface_height`): where a tool hovered over a spot in most training frames,
+the per-pixel median rest depth holds the tool there, tens of millimetres above the tissue, and a plain median
+over the ring then reads the tool as the surface (a tip 6 mm deep read 34 mm deep on the synthetic liver,
+data seed 1). Needs, per recording: robot state whose
 columns ``3·k .. 3·k + 2`` are tool k's tip position (``meta.state_fields`` x0, y0, z0, ...), the pose
 ``meta.camera_from_specimen`` (``origin`` and ``axes``: the robot frame's axes as rows in camera
 coordinates) and the depth intrinsics.
@@ -21,12 +25,31 @@ from forcevision.data.deformation import rest_fingerprint
 from forcevision.data.geometry import depth_to_points
 from forcevision.data.recording import Recording
 
-__all__ = ["RestSurface", "indentation_inputs", "rest_surface", "tool_count"]
+__all__ = ["RestSurface", "indentation_inputs", "rest_surface", "surface_height", "tool_count"]
 
 #: annulus around the tip (robot frame, metres): outside a tool tip's radius, inside a dimple's reach
 ANNULUS = (0.007, 0.012)
 #: indentation of a tip with no rest surface around it (outside the view): far above the surface
 FAR_ABOVE = -0.05
+#: height band (m) that holds the tissue around a tip: wider than a ring's spread over tissue tilted ~20°
+#: (2 · 12 mm · tan 20° ≈ 9 mm), narrower than a hovering tool's height above it (10–22 mm on the benchmark)
+SURFACE_BAND = 0.010
+
+
+def surface_height(heights: np.ndarray, band: float = SURFACE_BAND) -> float:
+    """The tissue's height among a ring's rest heights: the median of the densest ``band``-wide interval.
+
+    A ring whose heights all lie within ``band`` gives its plain median. Where the rest depth holds a tool
+    (a spot it hovered over in most training frames), those heights spread far above the tissue and fall
+    outside the tissue's dense band, so they no longer pull the median up. A tool parked at one height over
+    most of a ring is as dense as tissue there, and this cannot tell the two apart.
+    """
+    h = np.sort(np.asarray(heights, dtype=np.float64).ravel())
+    if len(h) == 0:
+        raise ValueError("surface_height: no heights")
+    ends = np.searchsorted(h, h + band, side="right")  # [i, ends[i]) lie within band of h[i]
+    i = int(np.argmax(ends - np.arange(len(h))))
+    return float(np.median(h[i : ends[i]]))
 
 
 @dataclass(frozen=True)
@@ -103,5 +126,5 @@ def indentation_inputs(recording: Recording, frames: np.ndarray) -> np.ndarray:
             d2 = (surface.xy[:, 0] - x) ** 2 + (surface.xy[:, 1] - y) ** 2
             ring = (d2 >= lo2) & (d2 <= hi2)
             if ring.any():
-                out[i, k] = np.median(surface.height[ring]) - z
+                out[i, k] = surface_height(surface.height[ring]) - z
     return out

@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from forcevision.data.contact import indentation_inputs
+from forcevision.data.contact import SURFACE_BAND, indentation_inputs, surface_height
 from forcevision.data.deformation import fit_rest_depths
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.registry import ENCODERS
@@ -58,6 +58,61 @@ def test_indentation_of_a_tip_over_a_plane_is_its_depth_below_the_plane(height, 
     assert got.shape == (1, 1)
     # depth is quantised to 1 mm along the ray; the plane's height therefore to about a millimetre
     assert got[0, 0] == pytest.approx(above, abs=1.5e-3)
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    tissue=st.floats(-0.05, 0.05),
+    spread=st.floats(0.0, 0.008),
+    tool_share=st.floats(0.0, 0.65),
+    seed=st.integers(0, 2**16),
+)
+def test_surface_height_is_the_tissue_under_a_tool_baked_into_the_rest_depth(
+    tissue, spread, tool_share, seed
+):
+    rng = np.random.default_rng(seed)
+    n = 300
+    n_tool = int(round(tool_share * n))
+    ring = tissue + rng.uniform(-spread / 2, spread / 2, n - n_tool)  # a tilted or curved tissue ring
+    tool = tissue + rng.uniform(0.015, 0.09, n_tool)  # a hovering tool's shaft, 15-90 mm above it
+    heights = rng.permutation(np.concatenate([ring, tool]))
+    assert surface_height(heights) == pytest.approx(np.median(ring), abs=1e-3)
+    if n_tool == 0:  # a clean ring: its plain median, to the bit
+        assert surface_height(heights) == np.median(heights)
+
+
+def test_surface_height_errors_and_its_band():
+    with pytest.raises(ValueError, match="no heights"):
+        surface_height(np.array([]))
+    h = np.array([0.0, 0.001, 0.002, 0.05, 0.06])
+    assert surface_height(h) == pytest.approx(0.001)  # the tissue band, not the median 0.002
+    assert surface_height(h, band=1.0) == np.median(h)
+    # the feature-cache key covers how the input was measured, so old features are never reused
+    key = {"name": "indentation"}
+    enc = ENCODERS.build(key, config_key="x")
+    assert enc.input_spec["band_m"] == SURFACE_BAND and enc.input_spec["surface"] == "densest_band"
+
+
+def test_a_tool_hovering_over_the_spot_in_most_training_frames_does_not_fake_an_indentation():
+    """The per-pixel median rest depth holds the tool where it hovered in most frames; the ring's tissue band
+    still gives the surface (a plain median over the ring reads the tool's shaft as the surface)."""
+    height, above = 0.02, 0.004  # the tip 4 mm into the plane
+    rec = plane_recording(height, 0.0, np.tile([[0.0, 0.0, height - above]], (10, 1)).astype(np.float32))
+    # an inclined shaft over the image's right side (60 % of the ring), rising 15 mm above the tissue at the
+    # tip's column and 8 mm more per pixel (2.6 mm) away from it, in 8 of the 10 frames
+    columns = np.arange(39, rec.depth.shape[2])
+    shaft_height = height + 0.015 + 0.008 * (columns - 39)
+    shaft_mm = np.round((0.8 - shaft_height) * 1000).astype(np.uint16)  # nearer the camera than the tissue
+    rec.depth[:8, :, 39:] = shaft_mm
+    fit_rest_depths([rec], {0: np.arange(len(rec))})
+    assert (rec.rest_depth[:, 39:] == shaft_mm).all()  # the tool is baked into the rest depth
+    got = indentation_inputs(rec, np.array([0]))[0, 0]
+    assert got == pytest.approx(above, abs=1.5e-3)
+    # what the plain median over the ring read
+    surface = rec._rest_surface
+    d2 = (surface.xy**2).sum(1)
+    ring = (d2 >= 0.007**2) & (d2 <= 0.012**2)
+    assert np.median(surface.height[ring]) - (height - above) > above + 0.01
 
 
 def test_indentation_is_positive_exactly_in_contact_on_the_synthetic_benchmark():

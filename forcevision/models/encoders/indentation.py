@@ -9,6 +9,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from forcevision.data.contact import ANNULUS, SURFACE_BAND
 from forcevision.models.base import Encoder
 from forcevision.registry import ENCODERS
 
@@ -27,6 +28,9 @@ class IndentationEncoder(Encoder):
             raise ValueError(f"indentation: 'tools' must be ≥ 1, got {tools}")
         self.tools = int(tools)
         self.out_dim = 3 * self.tools
+        #: how the input was measured (forcevision/data/contact.py), in the feature-cache key: a change of the
+        #: ring or of the surface estimate never reuses features computed the old way
+        self.input_spec = {"annulus_m": list(ANNULUS), "surface": "densest_band", "band_m": SURFACE_BAND}
         self.register_buffer("_mm", torch.tensor(1000.0), persistent=False)
 
     def forward(self, x: Tensor) -> Tensor:
