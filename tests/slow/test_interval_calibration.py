@@ -3,7 +3,9 @@
 
 Acceptance (issue 14): nominal 90 % intervals cover 88–92 % of the test frames, mean over three seeds, with
 the spread and the mean width reported. The calibration is the default (split conformal on val, the magnitude
-score), fitted on val only; the test frames are never read for it.
+score), fitted on val only; the test frames are never read for it. This is the draw the check was made on
+(0.899 ± 0.013 on 2026-12-21); a fresh draw, ``data.synthetic.seed=1``, gave 0.875 ± 0.029, below the band
+(docs/results.md), so the line holds here and not on every draw.
 """
 
 from __future__ import annotations
