@@ -8,9 +8,9 @@ tip is the surface height in an annulus around the tip (clear of the tool itself
 surface right under it in many frames) minus the tip height. The surface height is the median of the ring's
 densest band of heights (:func:`surface_height`): where a tool hovered over a spot in most training frames,
 the per-pixel median rest depth holds the tool there, tens of millimetres above the tissue, and a plain median
-over the ring then reads the tool as the surface (a tip 6 mm deep read 34 mm deep on the synthetic liver,
-data seed 1). Needs, per recording: robot state whose
-columns ``3·k .. 3·k + 2`` are tool k's tip position (``meta.state_fields`` x0, y0, z0, ...), the pose
+over the ring then reads the tool as the surface (a tip about 7 mm deep read 34 mm deep on the synthetic
+liver, data seed 1). Needs, per recording: robot state whose columns ``3·k .. 3·k + 2`` are tool k's tip
+position (``meta.state_fields`` x0, y0, z0, ...), the pose
 ``meta.camera_from_specimen`` (``origin`` and ``axes``: the robot frame's axes as rows in camera
 coordinates) and the depth intrinsics.
 """
