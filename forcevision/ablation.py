@@ -80,8 +80,8 @@ def collect(sweep_dir: str | Path, split: str = "test") -> list[dict[str, Any]]:
 
 def _interval_block(intervals: Mapping[str, Any] | None, split: str) -> dict[str, float] | None:
     """A job's calibrated-interval result on ``split``: nominal coverage, coverage reached, mean width (N)."""
-    block = (intervals or {}).get(split)
-    if not intervals or not block or block.get("coverage") is None:
+    block = (intervals or {}).get(split) or {}
+    if block.get("coverage") is None:
         return None
     return {
         "nominal": intervals.get("coverage"),
@@ -127,9 +127,10 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     groups: dict[str, list[dict[str, Any]]] = {}
     intervals: dict[str, list[dict[str, float]]] = {}
     for rec in records:
-        groups.setdefault(label(rec["model"], rec), []).append(rec["metrics"])
+        key = label(rec["model"], rec)
+        groups.setdefault(key, []).append(rec["metrics"])
         if rec.get("intervals"):
-            intervals.setdefault(label(rec["model"], rec), []).append(rec["intervals"])
+            intervals.setdefault(key, []).append(rec["intervals"])
     for rec in records:
         for name, block in rec["baselines"].items():
             if block:
@@ -368,7 +369,6 @@ def train_command(
         f"experiment={experiment}",
         *([] if margin is None else [f"++{MARGIN_KEY}={margin}"]),
         f"hydra.sweep.dir={quoted(str(sweep_dir))}",
-        f"++{table}._target_=forcevision.ablation.ResultsTable",
         f"++{table}.split={split}",
         # the paper's Fig. 5C/D: the reported split's MAE against epoch (val is always kept; test opt-in)
         *([f"++callbacks.learning_curves.score_splits=[{split}]"] if split != "val" else []),

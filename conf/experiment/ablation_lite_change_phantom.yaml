@@ -16,7 +16,6 @@ hydra:
       seed: 0,1,2
   callbacks:
     results_table:
-      _target_: forcevision.ablation.ResultsTable
       ordering:   # the paper's claim, checked in results.md (forcevision.paper_ordering)
         single: single_frame_change_lite
         image: change_tcn_lite

@@ -14,6 +14,3 @@ hydra:
     params:
       model: single_frame_rgb_lite,rgb_tcn_lite,dh_tcn,rdhtcn_lite
       seed: 0,1,2
-  callbacks:
-    results_table:
-      _target_: forcevision.ablation.ResultsTable

@@ -14,6 +14,3 @@ hydra:
     params:
       model: single_frame_rgb,rgb_tcn,pc_tcn,rpctcn
       seed: 0,1,2
-  callbacks:
-    results_table:
-      _target_: forcevision.ablation.ResultsTable

@@ -26,6 +26,3 @@ hydra:
       model: single_frame_state,state_tcn
       data.synthetic.elastic: false,true
       seed: 0,1,2
-  callbacks:
-    results_table:
-      _target_: forcevision.ablation.ResultsTable

@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from forcevision.data.contact import SURFACE_BAND, indentation_inputs, surface_height
+from forcevision.data.contact import ANNULUS, SURFACE_BAND, indentation_inputs, surface_height
 from forcevision.data.deformation import fit_rest_depths
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.registry import ENCODERS
@@ -88,8 +88,7 @@ def test_surface_height_errors_and_its_band():
     assert surface_height(h) == pytest.approx(0.001)  # the tissue band, not the median 0.002
     assert surface_height(h, band=1.0) == np.median(h)
     # the feature-cache key covers how the input was measured, so old features are never reused
-    key = {"name": "indentation"}
-    enc = ENCODERS.build(key, config_key="x")
+    enc = ENCODERS.build({"name": "indentation"}, config_key="x")
     assert enc.input_spec["band_m"] == SURFACE_BAND and enc.input_spec["surface"] == "densest_band"
 
 
@@ -111,7 +110,7 @@ def test_a_tool_hovering_over_the_spot_in_most_training_frames_does_not_fake_an_
     # what the plain median over the ring read
     surface = rec._rest_surface
     d2 = (surface.xy**2).sum(1)
-    ring = (d2 >= 0.007**2) & (d2 <= 0.012**2)
+    ring = (d2 >= ANNULUS[0] ** 2) & (d2 <= ANNULUS[1] ** 2)
     assert np.median(surface.height[ring]) - (height - above) > above + 0.01
 
 
