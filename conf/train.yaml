@@ -94,11 +94,16 @@ intervals:           # split-conformal prediction intervals, calibrated on the v
                      # 5–7, it covered 0.945 ± 0.019 of test, the val block's presses set a wide contact bin)
   bins: null         # mondrian: |ŷ| bin edges (N); null → one edge, the rest / contact split of the
                      # training forces (Otsu on log(1 + |F|), forcevision/intervals.py: otsu_edge)
-  calibrate_on: val  # val | crossfit: also the training split's out-of-fold residuals, from `folds` head-only
-                     # models, each trained without one contiguous block of every recording (staged runs only;
-                     # folds + 1 head trainings; forcevision/crossfit.py). Not the default: on the synthetic
+  calibrate_on: val  # val: the val split. Where val also picks the checkpoint and stops training (the
+                     # default callbacks), its residuals are the smallest of the epochs' and the intervals a
+                     # little optimistic; experiment=calibration_liver selects nothing on val instead
+                     # | calib: the calib split that data.split.calibration holds out of the end of every val
+                     # block, frames no selection saw (not the default: half a val block holds too few presses
+                     # on the synthetic liver, docs/results.md) | crossfit: the calib split (else val) pooled
+                     # with the training split's out-of-fold residuals, from `folds` head-only models, each
+                     # trained without one contiguous block of every recording (staged runs only; folds + 1
+                     # head trainings; forcevision/crossfit.py). Not the default either: on the synthetic
                      # liver (contact_tcn, 5 seeds) it covered 0.79 ± 0.05 of test, val 0.92 ± 0.04
-                     # (docs/results.md)
   folds: 5           # crossfit: blocks per recording (>= 2)
 
 alarm:               # excess-force alarms evaluated as events (forcevision/alarms.py; metrics.json: alarm)

@@ -14,7 +14,8 @@ calibration frames without scoring a model on frames it learnt from:
 3. the fold's model predicts its held-out block: out-of-fold residuals, each training frame exactly once
    (the run dir's out_of_fold.csv, split column fold1 … foldK).
 
-The calibration scores are the out-of-fold residuals of all K folds plus the main model's val residuals;
+The calibration scores are the out-of-fold residuals of all K folds plus the main model's residuals on the
+calib split held out of val (data.split.calibration), or on val where none is held out;
 the intervals are still applied around the main model's predictions. That is the usual cross-conformal
 simplification: CV+ (Barber et al. 2021) would build each test interval from every fold model's own
 prediction. The fold models reuse the main model's feature standardisers and target normalisation
@@ -49,6 +50,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
+from forcevision.data.splits import CALIBRATION_SPLIT
 from forcevision.data.windows import WindowSpec
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
@@ -70,8 +72,9 @@ __all__ = [
     "settings",
 ]
 
-#: values of ``intervals.calibrate_on``
-CALIBRATE_ON = ("val", "crossfit")
+#: values of ``intervals.calibrate_on``: the calib split held out of val (data.split.calibration), the val
+#: split itself (which also picked the checkpoint), or either of those pooled with out-of-fold residuals
+CALIBRATE_ON = ("calib", "val", "crossfit")
 DEFAULT_FOLDS = 5
 #: the run dir's file of the out-of-fold predictions (split column: fold1 … foldK), for auditing the calibration
 OUT_OF_FOLD_CSV = "out_of_fold.csv"
@@ -99,7 +102,7 @@ class Fold:
 
 
 def settings(intervals: Mapping[str, Any]) -> tuple[str, int]:
-    """``intervals.calibrate_on`` (val | crossfit) and ``intervals.folds`` (an integer >= 2), checked."""
+    """``intervals.calibrate_on`` (calib | val | crossfit) and ``intervals.folds`` (an integer >= 2), checked."""
     how = str(intervals.get("calibrate_on") or "val")
     if how not in CALIBRATE_ON:
         raise CompositionError(f"intervals.calibrate_on: unknown '{how}'; valid: {', '.join(CALIBRATE_ON)}")
@@ -113,9 +116,23 @@ def settings(intervals: Mapping[str, Any]) -> tuple[str, int]:
 
 
 def check_config(cfg: Mapping[str, Any]) -> tuple[str, int]:
-    """:func:`settings` of ``cfg.intervals``, and for crossfit a staged run without fine-tuned encoders
-    (before any training: a config error, not a failure after the main model is trained)."""
-    how, k = settings(dict(cfg.get("intervals") or {}))
+    """:func:`settings` of ``cfg.intervals``; for calib a data.split.calibration that holds frames out, and
+    for crossfit a staged run without fine-tuned encoders (before any training: a config error, not a
+    failure after the main model is trained)."""
+    intervals = dict(cfg.get("intervals") or {})
+    how, k = settings(intervals)
+    split = (cfg.get("data") or {}).get("split")
+    held_out = isinstance(split, Mapping) and bool(split.get("calibration"))
+    if (
+        how == "calib"
+        and intervals.get("coverage") is not None
+        and isinstance(split, Mapping)
+        and not held_out
+    ):
+        raise CompositionError(
+            "intervals.calibrate_on=calib: data.split.calibration is 0, so no calib split is held out of "
+            "val; set data.split.calibration (e.g. 0.5) or intervals.calibrate_on=val"
+        )
     if how == "crossfit" and cfg.get("train_mode") != "staged":
         raise CompositionError(
             "intervals.calibrate_on=crossfit: needs train_mode=staged (the folds train heads on the cached "
@@ -220,7 +237,9 @@ def _out_of_fold(
     from forcevision.pipeline import evaluate, evaluation_trainer
 
     fresh = _fresh_module(cfg, module)
-    fit_dm = _with_splits(dm, {"train": fold.train, "val": dm.splits["val"], "test": []})
+    fit_dm = _with_splits(
+        dm, {"train": fold.train, "val": dm.splits["val"], CALIBRATION_SPLIT: [], "test": []}
+    )
     trainer: L.Trainer = instantiate(
         cfg.trainer,
         callbacks=_selection_callbacks(cfg.get("callbacks"), workdir / f"fold{fold.index}"),
@@ -237,7 +256,9 @@ def _out_of_fold(
     best = getattr(trainer.checkpoint_callback, "best_model_path", "") if trainer.checkpoint_callback else ""
     if best:
         fresh.load_state_dict(safe_load(best, map_location=fresh.device)["state_dict"])
-    held_dm = _with_splits(dm, {"train": [], "val": [], "test": [], "all": fold.held_out})
+    held_dm = _with_splits(
+        dm, {"train": [], "val": [], CALIBRATION_SPLIT: [], "test": [], "all": fold.held_out}
+    )
     targets = module.targets
     _, rows = evaluate(
         evaluation_trainer(str(cfg.trainer.accelerator)),
@@ -249,20 +270,34 @@ def _out_of_fold(
     return [{**row, "split": f"fold{fold.index + 1}"} for row in rows]
 
 
+def calibration_split(how: str, dm: ForceDataModule) -> str:
+    """The split whose prediction rows calibrate the intervals: ``calib`` for ``intervals.calibrate_on``
+    calib (an error where data.split.calibration held none out), ``val`` for val, and for crossfit the calib
+    split where there is one, else val."""
+    held_out = bool(dm.splits.get(CALIBRATION_SPLIT))
+    if how == "calib" and not held_out:
+        raise CompositionError(
+            "intervals.calibrate_on=calib: data.split.calibration is 0, so no calib split is held out of val; "
+            "set data.split.calibration (e.g. 0.5) or intervals.calibrate_on=val"
+        )
+    return CALIBRATION_SPLIT if how == "calib" or (how == "crossfit" and held_out) else "val"
+
+
 def calibration_rows(
     cfg: DictConfig, module: ForceLitModule, dm: ForceDataModule
-) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """Calibration rows beyond the val split's, and what metrics.json says about them: none for
-    ``intervals.calibrate_on=val``; the K folds' out-of-fold rows for ``crossfit`` (the module docstring),
-    also written to the run dir's out_of_fold.csv."""
+) -> tuple[str, list[dict[str, Any]], dict[str, Any]]:
+    """The split that calibrates (:func:`calibration_split`), the calibration rows beyond its own, and what
+    metrics.json says about them: no rows for ``intervals.calibrate_on`` calib or val; the K folds'
+    out-of-fold rows for ``crossfit`` (the module docstring), also written to the run dir's out_of_fold.csv."""
     how, k = check_config(cfg)
-    n_val = int(sum(len(i) for _, i in dm.splits["val"]))
-    if how == "val":
-        return [], {"calibrate_on": "val", "n_val": n_val}
+    split = calibration_split(how, dm)
+    n_split = {"calibration_split": split, f"n_{split}": int(sum(len(i) for _, i in dm.splits[split]))}
+    if how != "crossfit":
+        return split, [], {"calibrate_on": how, **n_split}
     if dm.features is None:
         raise ValueError("intervals.calibrate_on=crossfit: the data module serves no cached features")
-    split = dm.cfg.get("split")
-    gap = fold_gap(dm.spec, dm.margin, split.get("gap") if isinstance(split, Mapping) else None)
+    split_cfg = dm.cfg.get("split")
+    gap = fold_gap(dm.spec, dm.margin, split_cfg.get("gap") if isinstance(split_cfg, Mapping) else None)
     folds = [f for f in blocked_folds(dm.splits["train"], k, gap) if f.n_held_out]
     for fold in folds:
         if not fold.n_train:
@@ -281,11 +316,15 @@ def calibration_rows(
             )
             rows += _out_of_fold(cfg, module, dm, fold, Path(workdir))
     write_predictions(run_output_dir(cfg) / OUT_OF_FOLD_CSV, rows)
-    return rows, {
-        "calibrate_on": "crossfit",
-        "folds": k,
-        "gap": gap,
-        "n_out_of_fold": len(rows),
-        "n_val": n_val,
-        "crossfit_s": round(time.perf_counter() - started, 2),
-    }
+    return (
+        split,
+        rows,
+        {
+            "calibrate_on": "crossfit",
+            "folds": k,
+            "gap": gap,
+            "n_out_of_fold": len(rows),
+            **n_split,
+            "crossfit_s": round(time.perf_counter() - started, 2),
+        },
+    )

@@ -223,18 +223,37 @@ class Conformal:
         return fitted
 
 
-def interval_metrics(reference: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> dict[str, float]:
-    """Empirical coverage (share of frames inside [lower, upper]) and the mean and median width (N)."""
+def interval_metrics(
+    reference: np.ndarray, lower: np.ndarray, upper: np.ndarray, bin_width: float | None = None
+) -> dict[str, Any]:
+    """Empirical coverage (share of frames inside [lower, upper]) and the mean and median width (N); with
+    ``bin_width`` (N) also ``per_bin``: the same per bin of the reference |F| (a marginal 90 % can hide
+    intervals too wide at rest and too narrow in contact), one entry per bin that holds frames."""
     y = np.asarray(reference, np.float64)
     lo, hi = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
     inside = (y >= lo) & (y <= hi)
     width = hi - lo
-    return {
+    out: dict[str, Any] = {
         "coverage": float(inside.mean()) if len(y) else float("nan"),
         "mean_width": float(width.mean()) if len(y) else float("nan"),
         "median_width": float(np.median(width)) if len(y) else float("nan"),
         "n": int(len(y)),
     }
+    if bin_width is not None:
+        if not bin_width > 0:
+            raise ValueError(f"interval_metrics: bin_width must be a positive force (N), got {bin_width}")
+        bins = np.floor(np.abs(y) / bin_width).astype(np.int64)
+        out["per_bin"] = [
+            {
+                "lo": float(b * bin_width),
+                "hi": float((b + 1) * bin_width),
+                "n": int(np.sum(bins == b)),
+                "coverage": float(inside[bins == b].mean()),
+                "mean_width": float(width[bins == b].mean()),
+            }
+            for b in np.unique(bins)
+        ]
+    return out
 
 
 def calibrate_rows(
@@ -244,13 +263,14 @@ def calibrate_rows(
     magnitude_n: float | None = None,
     extra: Sequence[Mapping[str, Any]] = (),
     bin_edges: Sequence[float] | None = None,
-) -> tuple[Conformal | None, dict[str, dict[str, float]]]:
+    bin_width: float | None = None,
+) -> tuple[Conformal | None, dict[str, dict[str, Any]]]:
     """Calibrate on the ``calibration_split`` rows of prediction rows (split, reference, prediction and,
     where the head gives them, scale or lower/upper) pooled with the ``extra`` calibration rows (cross-fitted
     out-of-fold predictions, forcevision/crossfit.py), with ``magnitude_n`` or ``bin_edges`` as in
     :meth:`Conformal.fit`; write ``lower``/``upper`` into every row of ``rows``;
-    return the calibration and each split's coverage and width (None and {} when there is nothing to
-    calibrate on)."""
+    return the calibration and each split's coverage and width, per |F| bin of ``bin_width`` N too where
+    given (None and {} when there is nothing to calibrate on)."""
 
     def column(split_rows: Sequence[Mapping[str, Any]], key: str) -> np.ndarray | None:
         if not split_rows or key not in split_rows[0]:
@@ -270,7 +290,7 @@ def calibrate_rows(
         magnitude_n=magnitude_n,
         bin_edges=bin_edges,
     )
-    report: dict[str, dict[str, float]] = {}
+    report: dict[str, dict[str, Any]] = {}
     for split in dict.fromkeys(r["split"] for r in rows):
         split_rows = [r for r in rows if r["split"] == split]
         lo, hi = fitted.interval(
@@ -281,5 +301,5 @@ def calibrate_rows(
         )
         for row, a, b in zip(split_rows, lo, hi, strict=True):
             row["lower"], row["upper"] = f"{a:.6f}", f"{b:.6f}"
-        report[split] = interval_metrics(column(split_rows, "reference"), lo, hi)
+        report[split] = interval_metrics(column(split_rows, "reference"), lo, hi, bin_width)
     return fitted, report

@@ -24,6 +24,7 @@ from forcevision import discovery
 from forcevision.config import to_container
 from forcevision.data.features import FeatureCache, canonical_precision, extract_features, feature_statistics
 from forcevision.data.sharding import Shard
+from forcevision.data.splits import CALIBRATION_SPLIT
 from forcevision.data.windows import evenly_spaced
 from forcevision.finetune import finetune_encoders, per_frame_targets
 from forcevision.lit.datamodule import ForceDataModule
@@ -379,10 +380,17 @@ def event_reports(
         # magnitude: s0 = the training targets' std, a force scale fixed by the training data alone
         magnitude = max(float(np.std(dm.targets("train"))), 1e-6) if scale == "magnitude" else None
         edges = interval_bins(intervals.get("bins"), dm) if scale == "mondrian" else None
-        # intervals.calibrate_on=crossfit: the training split's out-of-fold rows join val's (crossfit.py)
-        extra, how = calibration_rows(cfg, module, dm)
+        # the calib split held out of val (data.split.calibration), or val; with intervals.calibrate_on=crossfit
+        # the training split's out-of-fold rows join it (crossfit.py)
+        split, extra, how = calibration_rows(cfg, module, dm)
         calibration, per_split = calibrate_rows(
-            rows, float(coverage), magnitude_n=magnitude, extra=extra, bin_edges=edges
+            rows,
+            float(coverage),
+            split,
+            magnitude_n=magnitude,
+            extra=extra,
+            bin_edges=edges,
+            bin_width=targets.bin_width,
         )
         if calibration is not None:
             out["intervals"] = {**calibration.to_dict(), **how, **per_split}
@@ -567,7 +575,7 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
     metrics["max_abs_force"] = parts.targets.max_abs_force
     metrics["split"] = {
         "method": str(cfg.data.split.method),
-        **{s: int(sum(len(i) for _, i in dm.splits[s])) for s in ("train", "val", "test")},
+        **{s: int(sum(len(i) for _, i in dm.splits[s])) for s in ("train", "val", CALIBRATION_SPLIT, "test")},
     }
     metrics["train_mode"] = str(cfg.train_mode)
     metrics["numerical_faults"] = {

@@ -42,7 +42,7 @@ CURVES_FILE = "curves.csv"
 RESULT_COLUMNS = ("split", "predictor", "mae", "rmse", "percent_of_max", "pearson_r", "n", "mae_vs_median")
 #: the results' numbers sent to loggers as scalars, ``results/<split>/<predictor>/<key>``
 _RESULT_SCALARS = ("mae", "rmse", "percent_of_max", "pearson_r", "mae_vs_median")
-_SPLITS = ("val", "test", "all")
+_SPLITS = ("val", "calib", "test", "all")
 _RATIO_NOTE = "÷ median: MAE over the median baseline's MAE (below 1 beats it)"
 
 
@@ -202,8 +202,8 @@ def write_outputs(
 
 
 def results_rows(metrics: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """The results table as rows of :data:`RESULT_COLUMNS`: per evaluated split (val, test, all), the model
-    then each baseline of ``metrics["baselines"]``, with the MAE ratio to that split's median baseline."""
+    """The results table as rows of :data:`RESULT_COLUMNS`: per evaluated split (val, calib, test, all), the
+    model then each baseline of ``metrics["baselines"]``, with the MAE ratio to that split's median baseline."""
     rows = []
     found = metrics.get("baselines") or {}
     for split in _SPLITS:
@@ -337,7 +337,8 @@ def event_lines(metrics: Mapping[str, Any], split: str = "test") -> list[str]:
     if split in intervals:
         got = intervals[split]
         width = got.get("mean_width")
-        on = "val + out-of-fold" if intervals.get("calibrate_on") == "crossfit" else "val"
+        split_name = intervals.get("calibration_split", "val")
+        on = f"{split_name} + out-of-fold" if intervals.get("calibrate_on") == "crossfit" else split_name
         lines.append(
             f"{split} interval (nominal {intervals['coverage']:.0%}, {intervals['kind']}, calibrated on "
             f"{intervals['n_calibration']} {on} frames): coverage {got['coverage']:.1%}, mean width "

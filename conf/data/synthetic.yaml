@@ -13,6 +13,9 @@ split:
   fractions: [0.7, 0.1, 0.2]  # by_recording/by_meta: only train:val matters, for the val block (see below)
   seed: 0
   gap: null          # targets dropped between blocks; null → max(window - 1, 2 * data.margin)
+  # a share of the end of every val block (per recording) held out as the calib split, which no checkpoint
+  # selection or early stopping sees, for intervals.calibrate_on=calib (e.g. 0.5); 0 → none
+  calibration: 0.0
   # by_recording: test = these recording names, or leave_out = one index or name (leave-one-recording-out);
   # val = these names, else the last block of every training recording (after a gap), never test data
   test: null         # e.g. [synth-<preset>-0-2]

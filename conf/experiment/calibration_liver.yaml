@@ -1,10 +1,15 @@
 # @package _global_
 # The intervals' calibration check (issue 14): contact_tcn on the synthetic liver with 24 recordings instead of
-# 6, so each split holds four times the presses. Split-conformal calibration is only as good as its
-# calibration set. The default benchmark's val block is 36 frames per recording, about one press each, and
-# which presses it holds decides the coverage: 0.72-0.97 over six draws. With 24 recordings (864 val frames)
-# the default interval covered 0.899 ± 0.013 of test over seeds 0-2, and 0.875 ± 0.029 on a fresh draw
-# (data.synthetic.seed=1) (docs/results.md).
+# 6, so each split holds four times the presses, and nothing selected on val, so the val frames calibrate a
+# model that none of them chose (split conformal needs calibration frames the model does not depend on).
+# - Split-conformal calibration is only as good as its calibration set. The default benchmark's val block is
+#   36 frames per recording, about one press each, and which presses it holds decides the coverage: 0.72-0.97
+#   over six draws.
+# - By default val also picks the best epoch and stops training; the epoch kept is then the one whose val
+#   residuals happened to be smallest, and intervals calibrated on them are optimistic. Here training runs
+#   its 40 epochs and keeps the last.
+# Over seeds 0-2 (docs/results.md): 0.900 ± 0.005 of test covered on this draw, 0.887 ± 0.028 on a fresh one
+# (data.synthetic.seed=1); with val selection they were 0.899 ± 0.013 and 0.875 ± 0.029.
 #   python -m forcevision -m experiment=calibration_liver seed=0,1,2
 defaults:
   - override /data: synthetic_liver
@@ -12,5 +17,9 @@ defaults:
 
 data:
   synthetic: {n_recordings: 24}
+
+callbacks:
+  early_stopping: null             # no early stopping on val ...
+  model_checkpoint: {monitor: null}  # ... and best.ckpt is the last epoch's, not val's best
 
 task_name: calibration_liver

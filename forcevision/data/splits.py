@@ -15,6 +15,8 @@ from forcevision.data.recording import Recording
 from forcevision.data.windows import WindowSpec
 
 SPLITS = ("train", "val", "test")
+#: the split held out of every val part for calibrating prediction intervals (data.split.calibration)
+CALIBRATION_SPLIT = "calib"
 METHODS = ("blocked", "random", "by_recording", "by_meta")
 BLOCKED_FRACTIONS = (0.7, 0.1, 0.2)
 RANDOM_FRACTIONS = (0.8, 0.05, 0.15)
@@ -102,6 +104,40 @@ def random_split(
     bounds = np.cumsum([0, *sizes])
     out = {key: np.sort(t[perm[bounds[i] : bounds[i + 1]]]) for i, key in enumerate(SPLITS)}
     _check_nonempty(out, f, "random", name, len(t), fractions, f", seed {seed}")
+    return out
+
+
+def hold_out_calibration(
+    splits: dict[str, list[tuple[int, np.ndarray]]], share: float, names: Sequence[str] = ()
+) -> dict[str, list[tuple[int, np.ndarray]]]:
+    """Move the last ``share`` of every val part (per recording, in time order) into a ``calib`` split.
+
+    Prediction intervals calibrated on the frames that also picked the checkpoint and stopped training
+    are optimistic: the checkpoint kept is the one whose val error happened to be smallest. The calib
+    frames are never monitored; they only calibrate. No gap is spent between the two: neither is trained
+    on, and a window that reads frames of both leaks no label into training. ``share`` 0 gives an empty
+    calib split; a val part too short to keep a frame on each side raises ValueError naming the
+    recording (``names[i]``).
+    """
+    if not 0.0 <= share < 1.0:
+        raise ValueError(f"data.split.calibration must be in [0, 1) (a share of each val block), got {share}")
+    out = {k: list(v) for k, v in splits.items()}
+    out[CALIBRATION_SPLIT] = []
+    if share == 0.0:
+        return out
+    kept = []
+    for rec, idx in splits["val"]:
+        n_calib = int(round(share * len(idx)))
+        if n_calib == 0 or n_calib == len(idx):
+            name = names[rec] if rec < len(names) else f"#{rec}"
+            raise ValueError(
+                f"data.split.calibration={share}: the val block of recording '{name}' has {len(idx)} target "
+                "frames, too few to keep some for val and hold some out for calibration; use a larger val "
+                "fraction or data.split.calibration=0"
+            )
+        kept.append((rec, idx[: len(idx) - n_calib]))
+        out[CALIBRATION_SPLIT].append((rec, idx[len(idx) - n_calib :]))
+    out["val"] = kept
     return out
 
 
@@ -223,8 +259,10 @@ def split_recordings(
     key: str | None = None,
     test_values: Any = None,
     val_values: Any = None,
+    calibration: float = 0.0,
 ) -> dict[str, list[tuple[int, np.ndarray]]]:
-    """Split the recordings' window targets; returns per split a list of (recording index, targets).
+    """Split the recordings' window targets; returns per split (train, val, calib, test) a list of
+    (recording index, targets).
 
     ``method``:
 
@@ -239,6 +277,10 @@ def split_recordings(
     For the last two, without named val recordings val is the last block of every training recording
     (share fractions[1] / (fractions[0] + fractions[1]), after ``gap``), so early stopping never sees a
     test recording. Unknown names or values, and a train or test set left empty, raise ValueError.
+
+    ``calibration`` > 0 then moves that share of the end of every val part into the ``calib`` split
+    (:func:`hold_out_calibration`): frames for calibrating prediction intervals that no checkpoint
+    selection saw.
     """
     if method not in METHODS:
         raise ValueError(f"unknown split method {method!r}; expected one of {', '.join(METHODS)}")
@@ -265,7 +307,7 @@ def split_recordings(
             for k in SPLITS:
                 if len(parts[k]):
                     out[k].append((i, parts[k]))
-        return out
+        return hold_out_calibration(out, calibration, [r.name for r in recordings])
 
     if method == "by_recording":
         test_idx, val_idx = _held_out_by_recording(recordings, test, val, leave_out)
@@ -296,4 +338,4 @@ def split_recordings(
                 f"{method} split: {k} is empty because its recordings {[recordings[i].name for i in idx]} "
                 f"have no target frame (window {spec.length}, margin {margin})"
             )
-    return out
+    return hold_out_calibration(out, calibration, [r.name for r in recordings])

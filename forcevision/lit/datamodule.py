@@ -18,20 +18,21 @@ from forcevision.data.frames import PointCloudSpec
 from forcevision.data.loading import load_recordings
 from forcevision.data.quality import handle_depth_glitches
 from forcevision.data.recording import Recording
-from forcevision.data.splits import split_recordings
+from forcevision.data.splits import CALIBRATION_SPLIT, split_recordings
 from forcevision.data.windows import WindowSpec
 from forcevision.lit.sampling import EpochShuffle, loader_generator
 from forcevision.numerics import apply_policy, check_on_nan, feature_faults, recording_faults
 
-SPLITS = ("train", "val", "test")
+SPLITS = ("train", "val", CALIBRATION_SPLIT, "test")
 #: batch keys computed from the depth stream (a depth glitch reaches them)
 DEPTH_KEYS = frozenset({"depth", "deformation", "indentation", "points"})
-#: keys of the data.split config node: four common to all methods, then the held-out-recording options
+#: keys of the data.split config node: five common to all methods, then the held-out-recording options
 SPLIT_KEYS = (
     "method",
     "fractions",
     "seed",
     "gap",
+    "calibration",
     "test",
     "val",
     "leave_out",
@@ -140,7 +141,7 @@ class ForceDataModule(L.LightningDataModule):
             return
         if self.cfg.get("split") == "all":  # evaluation of every window of the given recordings
             every = [(i, self.spec.targets(len(r), self.margin)) for i, r in enumerate(self.recordings)]
-            self.splits = {"train": [], "val": [], "test": [], "all": every}
+            self.splits = {"train": [], "val": [], CALIBRATION_SPLIT: [], "test": [], "all": every}
             self._drop_nonfinite_inputs()
             self._fit_rest_depths()
             return
@@ -158,7 +159,8 @@ class ForceDataModule(L.LightningDataModule):
             fractions=tuple(fractions) if fractions else None,
             seed=int(split.get("seed") or 0),
             gap=None if gap is None else int(gap),
-            **{k: split.get(k) for k in SPLIT_KEYS[4:]},
+            calibration=float(split.get("calibration") or 0.0),
+            **{k: split.get(k) for k in SPLIT_KEYS[5:]},
         )
         self._drop_nonfinite_inputs()
         self._fit_rest_depths()
@@ -347,9 +349,12 @@ class ForceDataModule(L.LightningDataModule):
 
     @property
     def eval_splits(self) -> tuple[str, ...]:
-        """The splits evaluated after training (or by forcevision.eval): val and test, or all."""
+        """The splits evaluated after training (or by forcevision.eval): val, calib (where
+        data.split.calibration holds one out) and test, or all."""
         self.setup()
-        return ("all",) if "all" in self.splits else ("val", "test")
+        if "all" in self.splits:
+            return ("all",)
+        return ("val", CALIBRATION_SPLIT, "test") if self.splits.get(CALIBRATION_SPLIT) else ("val", "test")
 
     def test_dataloader(self) -> list[DataLoader]:
         return [self.loader(split) for split in self.eval_splits]

@@ -1,15 +1,17 @@
 """Calibrated intervals on a synthetic liver benchmark whose val block holds enough presses:
-``python -m forcevision -m experiment=calibration_liver seed=0,1,2`` (contact_tcn, 24 recordings × 400 frames).
+``python -m forcevision -m experiment=calibration_liver seed=0,1,2`` (contact_tcn, 24 recordings × 400 frames,
+40 epochs with nothing selected on val).
 
 Acceptance (issue 14): nominal 90 % intervals cover 88–92 % of the test frames, mean over three seeds, with
 the spread and the mean width reported. The calibration is the default (split conformal on val, the magnitude
-score), fitted on val only; the test frames are never read for it. This is the draw the check was made on
-(0.899 ± 0.013 on 2026-12-21); a fresh draw, ``data.synthetic.seed=1``, gave 0.875 ± 0.029, below the band
-(docs/results.md), so the line holds here and not on every draw.
+score), fitted on val only; the test frames are never read for it, and val picks neither the epoch nor when
+to stop, so the model does not depend on the frames that calibrate it. On this draw: 0.900 ± 0.005
+(2026-12-22); a fresh draw, ``data.synthetic.seed=1``, gave 0.887 ± 0.028 (docs/results.md).
 """
 
 from __future__ import annotations
 
+import csv
 import statistics
 from pathlib import Path
 
@@ -22,6 +24,9 @@ from tests.conftest import run_multirun
 def test_nominal_90_percent_intervals_cover_88_to_92_percent_of_test(tmp_path: Path) -> None:
     runs = run_multirun(tmp_path, ["experiment=calibration_liver", "seed=0,1,2"])
     assert len(runs) == 3
+    for job in range(3):  # every epoch ran: no early stopping on val
+        with open(tmp_path / "sweep" / str(job) / "curves.csv") as f:
+            assert len(list(csv.DictReader(f))) == 40
     intervals = [r["intervals"] for r in runs]
     assert all(
         i["coverage"] == 0.9 and i["calibrate_on"] == "val" and i["kind"] == "magnitude" for i in intervals

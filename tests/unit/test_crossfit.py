@@ -1,5 +1,5 @@
 """Cross-fitted conformal calibration (issue 14): the blocked folds, the config checks, and a run that
-calibrates on out-of-fold plus val frames."""
+calibrates on out-of-fold plus calib frames (held out of val)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,14 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from forcevision import pipeline
-from forcevision.crossfit import OUT_OF_FOLD_CSV, blocked_folds, check_config, fold_gap, settings
+from forcevision.crossfit import (
+    OUT_OF_FOLD_CSV,
+    blocked_folds,
+    calibration_split,
+    check_config,
+    fold_gap,
+    settings,
+)
 from forcevision.data.windows import WindowSpec
 from forcevision.reporting import event_lines
 from forcevision.validation import CompositionError
@@ -96,10 +103,30 @@ def test_bad_settings_are_config_errors_naming_the_key():
         check_config({**crossfit, "train_mode": "end_to_end"})
     with pytest.raises(CompositionError, match="finetune.slots"):
         check_config({**crossfit, "train_mode": "staged", "finetune": {"slots": ["points"]}})
+    unheld = {
+        "intervals": {"coverage": 0.9, "calibrate_on": "calib"},
+        "data": {"split": {"calibration": 0.0}},
+    }
+    with pytest.raises(CompositionError, match=r"calibrate_on=calib: data\.split\.calibration is 0"):
+        check_config(unheld)
+    no_intervals = {**unheld, "intervals": {"coverage": None, "calibrate_on": "calib"}}
+    assert check_config(no_intervals) == ("calib", 5)
+
+
+def test_the_calibrating_split_follows_calibrate_on_and_a_missing_calib_split_is_a_config_error():
+    class Held:  # a data module's splits, with and without a calib split held out of val
+        def __init__(self, calib: list) -> None:
+            self.splits = {"train": [(0, np.arange(9))], "val": [(0, np.arange(9, 12))], "calib": calib}
+
+    held, none = Held([(0, np.arange(12, 15))]), Held([])
+    assert [calibration_split(how, held) for how in ("calib", "val", "crossfit")] == ["calib", "val", "calib"]
+    assert calibration_split("crossfit", none) == calibration_split("val", none) == "val"
+    with pytest.raises(CompositionError, match=r"calibrate_on=calib: data\.split\.calibration is 0"):
+        calibration_split("calib", none)
 
 
 @pytest.mark.slow  # three trainings (main + 2 folds): 12–30 s; the default suite is at its 10-minute budget
-def test_a_crossfit_run_calibrates_on_out_of_fold_and_val_frames(compose):
+def test_a_crossfit_run_calibrates_on_out_of_fold_and_calib_frames(compose):
     cfg = compose(
         [
             "experiment=state_tcn_liver",
@@ -109,19 +136,20 @@ def test_a_crossfit_run_calibrates_on_out_of_fold_and_val_frames(compose):
             "data.synthetic.frames=200",
             "intervals.calibrate_on=crossfit",
             "intervals.folds=2",
+            "data.split.calibration=0.5",  # pooled with the calib split held out of val
         ]
     )
     metrics = pipeline.run(cfg)
     intervals = metrics["intervals"]
-    n_train, n_val = metrics["split"]["train"], metrics["val"]["n"]
+    n_train, n_val = metrics["split"]["train"], metrics["calib"]["n"]  # the calib split held out of val
     assert intervals["calibrate_on"] == "crossfit" and intervals["folds"] == 2
     assert intervals["gap"] == 14  # the TCN's 15-frame window
     assert intervals["n_out_of_fold"] == n_train  # every training frame predicted once, out of its fold
-    assert intervals["n_val"] == n_val
+    assert intervals["calibration_split"] == "calib" and intervals["n_calib"] == n_val
     assert intervals["n_calibration"] == n_train + n_val
-    assert set(intervals) >= {"val", "test"} and 0.0 <= intervals["test"]["coverage"] <= 1.0
+    assert set(intervals) >= {"val", "calib", "test"} and 0.0 <= intervals["test"]["coverage"] <= 1.0
     summary = event_lines(metrics)[0]  # the printed summary says what the interval was calibrated on
-    assert f"calibrated on {n_train + n_val} val + out-of-fold frames" in summary
+    assert f"calibrated on {n_train + n_val} calib + out-of-fold frames" in summary
     with open(pipeline.run_output_dir(cfg) / OUT_OF_FOLD_CSV) as f:
         out_of_fold = list(csv.DictReader(f))
     assert len(out_of_fold) == n_train and {r["split"] for r in out_of_fold} == {"fold1", "fold2"}

@@ -85,3 +85,19 @@ def test_magnitude_intervals_widen_with_the_force_and_round_trip():
     assert width[np.argmax(yhat[2000:])] > 4 * width[np.argmin(yhat[2000:])]
     with pytest.raises(ValueError, match="magnitude_n"):
         Conformal.fit(y, yhat, 0.9, magnitude_n=0.0)
+
+
+def test_per_bin_coverage_shows_what_the_marginal_hides():
+    """Frames at rest inside, frames in contact half outside: the marginal 0.75 is 1.0 and 0.5 per bin."""
+    y = np.array([0.5, 1.0, 1.5, 2.0, 30.0, 35.0, -32.0, 38.0])
+    lo, hi = y - 1.0, y + 1.0
+    hi[[5, 7]] = y[[5, 7]] - 0.5  # two contact frames missed
+    got = interval_metrics(y, lo, hi, bin_width=20.0)
+    assert got["coverage"] == 0.75 and "per_bin" not in interval_metrics(y, lo, hi)
+    assert [(b["lo"], b["hi"], b["n"], b["coverage"]) for b in got["per_bin"]] == [
+        (0.0, 20.0, 4, 1.0),
+        (20.0, 40.0, 4, 0.5),  # |F| bins: -32 N is in contact too
+    ]
+    assert got["per_bin"][1]["mean_width"] == pytest.approx((2 + 0.5 + 2 + 0.5) / 4)
+    with pytest.raises(ValueError, match="bin_width must be a positive force"):
+        interval_metrics(y, lo, hi, bin_width=0.0)

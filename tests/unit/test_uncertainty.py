@@ -37,11 +37,14 @@ def test_uncertainty_heads_are_copies_of_the_head_and_leave_the_force_alone():
 
 
 @pytest.mark.parametrize(
-    ("uncertainty", "kind", "extra"), [("none", "magnitude", []), ("gaussian", "scaled", ["scale"])]
+    ("uncertainty", "kind", "extra", "calibrate_on"),
+    [("none", "magnitude", [], "val"), ("gaussian", "scaled", ["scale"], "calib")],
 )
-def test_a_run_calibrates_on_val_writes_intervals_and_keeps_them_in_the_checkpoint(
-    compose, uncertainty, kind, extra
+def test_a_run_calibrates_on_held_out_frames_writes_intervals_and_keeps_them_in_the_checkpoint(
+    compose, uncertainty, kind, extra, calibrate_on
 ):
+    # calib: a calib split of >= 9 frames (a finite 90 % threshold) held out of the end of every val block
+    held_out = ["data.split.calibration=0.5", "data.synthetic.frames=300"] if calibrate_on == "calib" else []
     cfg = compose(
         [
             "experiment=state_tcn_liver",
@@ -50,14 +53,24 @@ def test_a_run_calibrates_on_val_writes_intervals_and_keeps_them_in_the_checkpoi
             "trainer.max_epochs=2",
             "data.synthetic.frames=240",
             f"model.uncertainty={uncertainty}",
+            f"intervals.calibrate_on={calibrate_on}",
+            *held_out,
         ]
     )
     metrics = pipeline.run(cfg)
     out = pipeline.run_output_dir(cfg)
     intervals = metrics["intervals"]
     assert intervals["kind"] == kind and intervals["coverage"] == 0.9
-    assert intervals["n_calibration"] == metrics["val"]["n"]
-    assert intervals["val"]["coverage"] >= 0.9  # conformal: at least nominal on its own calibration set
+    # val (the default), or the calib split, which selected nothing
+    assert intervals["calibrate_on"] == intervals["calibration_split"] == calibrate_on
+    assert intervals["n_calibration"] == intervals[f"n_{calibrate_on}"] == metrics[calibrate_on]["n"]
+    assert metrics["split"][calibrate_on] == metrics[calibrate_on]["n"] > 0
+    assert ("calib" in metrics) == (calibrate_on == "calib")  # no calib split unless one is held out
+    assert (
+        intervals[calibrate_on]["coverage"] >= 0.9
+    )  # conformal: at least nominal on its own calibration set
+    test_bins = intervals["test"]["per_bin"]  # coverage per |F| bin, with its frame count
+    assert sum(b["n"] for b in test_bins) == metrics["test"]["n"]
     with open(out / "predictions.csv") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0])[-2 - len(extra) :] == ["lower", "upper", *extra]
@@ -72,7 +85,8 @@ def test_a_run_calibrates_on_val_writes_intervals_and_keeps_them_in_the_checkpoi
     assert module.calibration == {
         k: intervals[k] for k in ("kind", "coverage", "q", "n_calibration", "magnitude_n")
     }
-    assert set(metrics["alarm"]) == {"val", "test"} and metrics["alarm"]["test"]["lookahead_frames"] == 7
+    assert set(metrics["alarm"]) == {"val", "test"} | ({"calib"} if calibrate_on == "calib" else set())
+    assert metrics["alarm"]["test"]["lookahead_frames"] == 7
     phases = metrics["breakdown"]["test"]["phase"]
     assert sum(v["n"] for v in phases.values()) == metrics["test"]["n"]
     assert (out / "figures" / "alarms.png").is_file()

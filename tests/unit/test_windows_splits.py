@@ -96,7 +96,7 @@ def test_split_recordings() -> None:
     recs = [tiny_recording(300, "a"), tiny_recording(200, "b")]
     spec = WindowSpec(14, 0)
     out = split_recordings(recs, spec, "blocked", margin=7, fractions=(0.7, 0.1, 0.2), seed=0)
-    assert set(out) == {"train", "val", "test"}
+    assert set(out) == {"train", "val", "calib", "test"}
     assert [r for r, _ in out["test"]] == [0, 1]
     for split, pairs in out.items():
         for r, idx in pairs:
@@ -126,7 +126,7 @@ def test_by_recording_names() -> None:
     recs = _recs4()
     spec = WindowSpec(14, 0)
     out = split_recordings(recs, spec, "by_recording", margin=7, test=["r3"], val=["r1"])
-    assert _index(out) == {"train": [0, 2], "val": [1], "test": [3]}
+    assert _index(out) == {"train": [0, 2], "val": [1], "calib": [], "test": [3]}
     for split, pairs in out.items():
         for r, idx in pairs:
             np.testing.assert_array_equal(idx, spec.targets(len(recs[r]), 7), err_msg=split)
@@ -166,7 +166,8 @@ def test_by_meta_holds_out_a_view() -> None:
     assert _index(out)["test"] == [1, 3]
     assert _index(out)["train"] == _index(out)["val"] == [0, 2]
     named = split_recordings(recs, spec, "by_meta", key="view", test_values=["2"], val_values=[0])
-    assert _index(named) == {"train": [1, 3], "val": [0], "test": [2]}  # "2" matches 2 (CLI overrides)
+    # "2" matches 2 (CLI overrides)
+    assert _index(named) == {"train": [1, 3], "val": [0], "calib": [], "test": [2]}
     with pytest.raises(
         ValueError, match=r"unknown value\(s\) \[7\] of meta key 'view'; available values: \['0', '1', '2'\]"
     ):
@@ -249,3 +250,27 @@ def test_evenly_spaced_keeps_the_ends_and_at_most_the_count():
     picked = evenly_spaced(idx, 5)
     assert picked.tolist() == [10, 35, 60, 84, 109]
     assert evenly_spaced(idx[:3], 5).tolist() == [10, 11, 12]
+
+
+@pytest.mark.parametrize("method", ["blocked", "random"])
+def test_the_calib_split_is_the_end_of_every_val_part_and_disjoint_from_the_rest(method) -> None:
+    recs = _recs4()
+    spec = WindowSpec(7, 7)
+    plain = split_recordings(recs, spec, method)
+    held = split_recordings(recs, spec, method, calibration=0.5)
+    for split in ("train", "test"):
+        assert [(r, i.tolist()) for r, i in held[split]] == [(r, i.tolist()) for r, i in plain[split]]
+    assert plain["calib"] == [] and len(held["calib"]) == len(plain["val"])
+    for (rec, val), (r_v, kept), (r_c, calib) in zip(plain["val"], held["val"], held["calib"], strict=True):
+        assert rec == r_v == r_c
+        np.testing.assert_array_equal(np.concatenate([kept, calib]), val)  # the val part, cut in two
+        assert len(calib) == round(0.5 * len(val)) and kept.max() < calib.min()  # the later frames
+
+
+def test_a_val_part_too_short_to_cut_and_a_bad_share_are_errors_naming_them() -> None:
+    recs = _recs4()
+    spec = WindowSpec(7, 7)
+    with pytest.raises(ValueError, match=r"data\.split\.calibration must be in \[0, 1\)"):
+        split_recordings(recs, spec, calibration=1.0)
+    with pytest.raises(ValueError, match=r"val block of recording 'r0' has \d+ target frames"):
+        split_recordings(recs, spec, calibration=0.001)
