@@ -1,12 +1,13 @@
-"""Calibrated intervals on a synthetic liver benchmark whose val block holds enough presses:
-``python -m forcevision -m experiment=calibration_liver seed=0,1,2`` (contact_tcn, 24 recordings × 400 frames,
-40 epochs with nothing selected on val).
+"""Calibrated intervals on a synthetic liver benchmark whose val block holds enough presses, over three draws
+of it: ``python -m forcevision -m experiment=calibration_liver seed=0,1,2 'data.synthetic.seed=${seed}'``
+(contact_tcn, 24 recordings × 400 frames, 40 epochs with nothing selected on val; seed k also draws the data).
 
 Acceptance (issue 14): nominal 90 % intervals cover 88–92 % of the test frames, mean over three seeds, with
 the spread and the mean width reported. The calibration is the default (split conformal on val, the magnitude
 score), fitted on val only; the test frames are never read for it, and val picks neither the epoch nor when
-to stop, so the model does not depend on the frames that calibrate it. On this draw: 0.900 ± 0.005
-(2026-12-22); a fresh draw, ``data.synthetic.seed=1``, gave 0.887 ± 0.028 (docs/results.md).
+to stop, so the model does not depend on the frames that calibrate it. Each seed is its own draw of the
+benchmark, so the mean is over the data as well as the initial weights: 0.903 / 0.873 / 0.921 (2026-12-22,
+docs/results.md, "Calibration frames that select nothing").
 """
 
 from __future__ import annotations
@@ -22,7 +23,9 @@ from tests.conftest import run_multirun
 
 @pytest.mark.slow
 def test_nominal_90_percent_intervals_cover_88_to_92_percent_of_test(tmp_path: Path) -> None:
-    runs = run_multirun(tmp_path, ["experiment=calibration_liver", "seed=0,1,2"])
+    runs = run_multirun(
+        tmp_path, ["experiment=calibration_liver", "seed=0,1,2", "data.synthetic.seed=${seed}"]
+    )
     assert len(runs) == 3
     for job in range(3):  # every epoch ran: no early stopping on val
         with open(tmp_path / "sweep" / str(job) / "curves.csv") as f:
