@@ -328,6 +328,22 @@ def _vector_line(metrics: Mapping[str, Any], split: str) -> str | None:
     return line + (f"; median baseline: {_vector_text(base)}" if base else "")
 
 
+def _coverage_by_force(per_bin: Sequence[Mapping[str, Any]] | None) -> str:
+    """``; below 20 N 97.9 % (n), at or above it 81.2 % (n)``: the interval's coverage in the first |F| bin
+    and in all the others together (a marginal share can hide intervals too narrow in contact); '' without
+    bins or with one."""
+    if not per_bin or len(per_bin) < 2 or per_bin[0]["lo"] != 0.0:
+        return ""
+    first, rest = per_bin[0], per_bin[1:]
+    n_rest = sum(int(b["n"]) for b in rest)
+    covered = sum(float(b["coverage"]) * int(b["n"]) for b in rest) / n_rest
+    edge = f"{first['hi']:g} N"
+    return (
+        f"; below {edge} {first['coverage']:.1%} (n = {first['n']}), at or above it {covered:.1%} "
+        f"(n = {n_rest})"
+    )
+
+
 def event_lines(metrics: Mapping[str, Any], split: str = "test") -> list[str]:
     """One line each for the split's 3-axis errors, calibrated interval and excess-force alarms (where
     reported)."""
@@ -342,7 +358,7 @@ def event_lines(metrics: Mapping[str, Any], split: str = "test") -> list[str]:
         lines.append(
             f"{split} interval (nominal {intervals['coverage']:.0%}, {intervals['kind']}, calibrated on "
             f"{intervals['n_calibration']} {on} frames): coverage {got['coverage']:.1%}, mean width "
-            f"{'∞' if width is None else format(width, '.2f')} N"
+            f"{'∞' if width is None else format(width, '.2f')} N{_coverage_by_force(got.get('per_bin'))}"
         )
     alarm = (metrics.get("alarm") or {}).get(split)
     if alarm:

@@ -101,3 +101,30 @@ def test_per_bin_coverage_shows_what_the_marginal_hides():
     assert got["per_bin"][1]["mean_width"] == pytest.approx((2 + 0.5 + 2 + 0.5) / 4)
     with pytest.raises(ValueError, match="bin_width must be a positive force"):
         interval_metrics(y, lo, hi, bin_width=0.0)
+
+
+def test_the_summary_line_gives_the_coverage_below_and_above_the_first_force_bin():
+    from forcevision.reporting import event_lines
+
+    bins = [
+        {"lo": 0.0, "hi": 20.0, "n": 8, "coverage": 1.0, "mean_width": 4.0},
+        {"lo": 20.0, "hi": 40.0, "n": 3, "coverage": 2 / 3, "mean_width": 9.0},
+        {"lo": 60.0, "hi": 80.0, "n": 1, "coverage": 0.0, "mean_width": 9.0},
+    ]
+    test = {"coverage": 10 / 12, "mean_width": 5.5, "per_bin": bins}
+    metrics = {
+        "intervals": {
+            "coverage": 0.9,
+            "kind": "magnitude",
+            "n_calibration": 40,
+            "calibrate_on": "val",
+            "test": test,
+        }
+    }
+    [line] = event_lines(metrics)
+    assert line.endswith(
+        "calibrated on 40 val frames): coverage 83.3%, mean width 5.50 N; below 20 N 100.0% (n = 8), "
+        "at or above it 50.0% (n = 4)"
+    )
+    metrics["intervals"]["test"] = {k: v for k, v in test.items() if k != "per_bin"}  # an older metrics.json
+    assert event_lines(metrics)[0].endswith("mean width 5.50 N")
