@@ -115,6 +115,14 @@ def settings(intervals: Mapping[str, Any]) -> tuple[str, int]:
     return how, int(folds)
 
 
+def _no_calib_split() -> CompositionError:
+    """The error for ``intervals.calibrate_on=calib`` without frames held out of val."""
+    return CompositionError(
+        "intervals.calibrate_on=calib: data.split.calibration is 0, so no calib split is held out of val; "
+        "set data.split.calibration (e.g. 0.5) or intervals.calibrate_on=val"
+    )
+
+
 def check_config(cfg: Mapping[str, Any]) -> tuple[str, int]:
     """:func:`settings` of ``cfg.intervals``; for calib a data.split.calibration that holds frames out, and
     for crossfit a staged run without fine-tuned encoders (before any training: a config error, not a
@@ -122,17 +130,9 @@ def check_config(cfg: Mapping[str, Any]) -> tuple[str, int]:
     intervals = dict(cfg.get("intervals") or {})
     how, k = settings(intervals)
     split = (cfg.get("data") or {}).get("split")
-    held_out = isinstance(split, Mapping) and bool(split.get("calibration"))
-    if (
-        how == "calib"
-        and intervals.get("coverage") is not None
-        and isinstance(split, Mapping)
-        and not held_out
-    ):
-        raise CompositionError(
-            "intervals.calibrate_on=calib: data.split.calibration is 0, so no calib split is held out of "
-            "val; set data.split.calibration (e.g. 0.5) or intervals.calibrate_on=val"
-        )
+    asked = how == "calib" and intervals.get("coverage") is not None
+    if asked and isinstance(split, Mapping) and not split.get("calibration"):
+        raise _no_calib_split()
     if how == "crossfit" and cfg.get("train_mode") != "staged":
         raise CompositionError(
             "intervals.calibrate_on=crossfit: needs train_mode=staged (the folds train heads on the cached "
@@ -276,10 +276,7 @@ def calibration_split(how: str, dm: ForceDataModule) -> str:
     split where there is one, else val."""
     held_out = bool(dm.splits.get(CALIBRATION_SPLIT))
     if how == "calib" and not held_out:
-        raise CompositionError(
-            "intervals.calibrate_on=calib: data.split.calibration is 0, so no calib split is held out of val; "
-            "set data.split.calibration (e.g. 0.5) or intervals.calibrate_on=val"
-        )
+        raise _no_calib_split()
     return CALIBRATION_SPLIT if how == "calib" or (how == "crossfit" and held_out) else "val"
 
 

@@ -380,8 +380,8 @@ def event_reports(
         # magnitude: s0 = the training targets' std, a force scale fixed by the training data alone
         magnitude = max(float(np.std(dm.targets("train"))), 1e-6) if scale == "magnitude" else None
         edges = interval_bins(intervals.get("bins"), dm) if scale == "mondrian" else None
-        # the calib split held out of val (data.split.calibration), or val; with intervals.calibrate_on=crossfit
-        # the training split's out-of-fold rows join it (crossfit.py)
+        # val, or the calib split held out of it (intervals.calibrate_on=calib); with crossfit the training
+        # split's out-of-fold rows join it (crossfit.py)
         split, extra, how = calibration_rows(cfg, module, dm)
         calibration, per_split = calibrate_rows(
             rows,

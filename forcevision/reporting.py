@@ -15,6 +15,7 @@ import numpy as np
 from torch import Tensor
 
 from forcevision.baselines import median_predictions, nearest_frame_predictions
+from forcevision.data.splits import CALIBRATION_SPLIT
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.metrics import evaluate_arrays
 from forcevision.outputs import write_metrics, write_predictions
@@ -42,7 +43,7 @@ CURVES_FILE = "curves.csv"
 RESULT_COLUMNS = ("split", "predictor", "mae", "rmse", "percent_of_max", "pearson_r", "n", "mae_vs_median")
 #: the results' numbers sent to loggers as scalars, ``results/<split>/<predictor>/<key>``
 _RESULT_SCALARS = ("mae", "rmse", "percent_of_max", "pearson_r", "mae_vs_median")
-_SPLITS = ("val", "calib", "test", "all")
+_SPLITS = ("val", CALIBRATION_SPLIT, "test", "all")
 _RATIO_NOTE = "÷ median: MAE over the median baseline's MAE (below 1 beats it)"
 
 
