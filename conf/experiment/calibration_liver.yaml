@@ -9,8 +9,8 @@
 #   residuals happened to be smallest, and intervals calibrated on them are optimistic. Here training runs
 #   its 40 epochs and keeps the last.
 # Over seeds 0-2 (docs/results.md): 0.900 ± 0.005 of test covered on this draw, 0.887 ± 0.028 and
-# 0.932 ± 0.010 on two others (data.synthetic.seed=1, 2); with val selection draws 0 and 1 gave 0.899 ± 0.013
-# and 0.875 ± 0.029. tests/slow/test_interval_calibration.py runs seed k on draw k.
+# 0.932 ± 0.010 on two others (data.synthetic.seed=1, 2); with val selection the three draws gave 0.899,
+# 0.875 and 0.924. tests/slow/test_interval_calibration.py runs seed k on draw k.
 #   python -m forcevision -m experiment=calibration_liver seed=0,1,2
 defaults:
   - override /data: synthetic_liver
