@@ -64,10 +64,11 @@ def test_data_module_margin_defaults_to_zero_and_is_an_override() -> None:
 def test_default_gap_covers_the_window_and_the_margin(margin: int) -> None:
     spec = WindowSpec(7, 7)
     out = split_recordings([tiny_recording(300)], spec, "blocked", margin=margin)
-    frames = {k: set(spec.indices(v[0][1]).ravel().tolist()) for k, v in out.items()}
+    blocks = ("train", "val", "test")  # the calib split is empty unless data.split.calibration holds one out
+    frames = {k: set(spec.indices(out[k][0][1]).ravel().tolist()) for k in blocks}
     assert not frames["train"] & frames["val"] and not frames["val"] & frames["test"]
     wide = WindowSpec(2 * margin, 0)  # the longest window a margin aligns: it must not leak either
-    frames = {k: set(wide.indices(v[0][1]).ravel().tolist()) for k, v in out.items()}
+    frames = {k: set(wide.indices(out[k][0][1]).ravel().tolist()) for k in blocks}
     assert not frames["train"] & frames["val"] and not frames["val"] & frames["test"]
 
 
