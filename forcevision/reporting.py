@@ -330,7 +330,7 @@ def _vector_line(metrics: Mapping[str, Any], split: str) -> str | None:
 
 
 def _coverage_by_force(per_bin: Sequence[Mapping[str, Any]] | None) -> str:
-    """``; below 20 N 97.9 % (n), at or above it 81.2 % (n)``: the interval's coverage in the first |F| bin
+    """``; below 20 N 97.9% (n = …), at or above it 81.2% (n = …)``: the interval's coverage in the first |F| bin
     and in all the others together (a marginal share can hide intervals too narrow in contact); '' without
     bins or with one."""
     if not per_bin or len(per_bin) < 2 or per_bin[0]["lo"] != 0.0:

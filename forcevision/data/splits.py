@@ -108,7 +108,7 @@ def random_split(
 
 
 def hold_out_calibration(
-    splits: dict[str, list[tuple[int, np.ndarray]]], share: float, names: Sequence[str] = ()
+    splits: dict[str, list[tuple[int, np.ndarray]]], share: float, names: Sequence[str]
 ) -> dict[str, list[tuple[int, np.ndarray]]]:
     """Move the last ``share`` of every val part (per recording, in time order) into a ``calib`` split.
 
@@ -116,8 +116,8 @@ def hold_out_calibration(
     are optimistic: the checkpoint kept is the one whose val error happened to be smallest. The calib
     frames are never monitored; they only calibrate. No gap is spent between the two: neither is trained
     on, and a window that reads frames of both leaks no label into training. ``share`` 0 gives an empty
-    calib split; a val part too short to keep a frame on each side raises ValueError naming the
-    recording (``names[i]``).
+    calib split; a val part too short to keep a frame on each side raises ValueError naming its
+    recording (``names``: the recordings' names, by index).
     """
     if not 0.0 <= share < 1.0:
         raise ValueError(f"data.split.calibration must be in [0, 1) (a share of each val block), got {share}")
@@ -129,9 +129,8 @@ def hold_out_calibration(
     for rec, idx in splits["val"]:
         n_calib = int(round(share * len(idx)))
         if n_calib == 0 or n_calib == len(idx):
-            name = names[rec] if rec < len(names) else f"#{rec}"
             raise ValueError(
-                f"data.split.calibration={share}: the val block of recording '{name}' has {len(idx)} target "
+                f"data.split.calibration={share}: the val block of recording '{names[rec]}' has {len(idx)} target "
                 "frames, too few to keep some for val and hold some out for calibration; use a larger val "
                 "fraction or data.split.calibration=0"
             )

@@ -26,20 +26,10 @@ from forcevision.numerics import apply_policy, check_on_nan, feature_faults, rec
 SPLITS = ("train", "val", CALIBRATION_SPLIT, "test")
 #: batch keys computed from the depth stream (a depth glitch reaches them)
 DEPTH_KEYS = frozenset({"depth", "deformation", "indentation", "points"})
+#: data.split keys of the by_recording / by_meta methods, passed on to split_recordings as they are
+HELD_OUT_KEYS = ("test", "val", "leave_out", "key", "test_values", "val_values")
 #: keys of the data.split config node: five common to all methods, then the held-out-recording options
-SPLIT_KEYS = (
-    "method",
-    "fractions",
-    "seed",
-    "gap",
-    "calibration",
-    "test",
-    "val",
-    "leave_out",
-    "key",
-    "test_values",
-    "val_values",
-)
+SPLIT_KEYS = ("method", "fractions", "seed", "gap", "calibration", *HELD_OUT_KEYS)
 
 
 class ForceDataModule(L.LightningDataModule):
@@ -160,7 +150,7 @@ class ForceDataModule(L.LightningDataModule):
             seed=int(split.get("seed") or 0),
             gap=None if gap is None else int(gap),
             calibration=float(split.get("calibration") or 0.0),
-            **{k: split.get(k) for k in SPLIT_KEYS[5:]},
+            **{k: split.get(k) for k in HELD_OUT_KEYS},
         )
         self._drop_nonfinite_inputs()
         self._fit_rest_depths()
