@@ -25,6 +25,7 @@ OVERRIDES = [
     "trainer.max_epochs=4",
     "+model.temporal.dropout=0.3",
     "seed=3",
+    "data.synthetic.frames=512",  # epochs long enough (about 0.8 s here) to be killed inside one
 ]
 #: metrics.json entries that may differ between two identical runs
 VOLATILE = {"wall_time_s"}
@@ -47,6 +48,15 @@ def _differences(a: dict, b: dict) -> dict:
         for k in fa.keys() | fb.keys()
         if k not in VOLATILE and fa.get(k) != fb.get(k)
     }
+
+
+def _epoch_of(checkpoint: Path) -> int | None:
+    """The epoch of a checkpoint file once it is whole (Lightning writes it in place, so it can be
+    caught half-written), else None."""
+    try:
+        return int(torch.load(checkpoint, map_location="cpu", weights_only=True)["epoch"])
+    except (OSError, RuntimeError, EOFError, KeyError):
+        return None
 
 
 def _command(run_dir: Path, cache: Path) -> list[str]:
@@ -88,16 +98,16 @@ def test_sigkill_mid_epoch_then_rerun_resumes_and_matches_an_uninterrupted_run(t
         proc = subprocess.Popen(_command(run_dir, cache), stdout=log, stderr=subprocess.STDOUT, env=_env())
         try:
             deadline = time.monotonic() + 600
-            while not last.is_file() and proc.poll() is None and time.monotonic() < deadline:
+            while _epoch_of(last) is None and proc.poll() is None and time.monotonic() < deadline:
                 time.sleep(0.01)
-            time.sleep(0.3)  # into the next epoch (an epoch of this run takes seconds)
+            time.sleep(0.2)  # into the next epoch (an epoch of this run takes about 0.8 s here)
             proc.send_signal(signal.SIGKILL)
         finally:
             proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL, (tmp_path / "killed.log").read_text()[-2000:]
     assert not (run_dir / "metrics.json").exists()  # it really died before the end
-    interrupted_at = torch.load(last, map_location="cpu", weights_only=True)["epoch"]
-    assert interrupted_at < 3  # epochs were left to train after the resume
+    interrupted_at = _epoch_of(last)
+    assert interrupted_at is not None and interrupted_at < 3  # epochs were left to train after the resume
 
     resumed = subprocess.run(
         _command(run_dir, cache), capture_output=True, text=True, env=_env(), timeout=600
