@@ -87,11 +87,13 @@ model:               # (the model group fills encoders, fusion, temporal)
 intervals:           # split-conformal prediction intervals, calibrated on the val split (forcevision/intervals.py)
   coverage: 0.9      # nominal share of frames inside; null → none. Wraps any head: ŷ ± q, or scaled by its σ
                      # (uncertainty=gaussian), or around its quantiles (uncertainty=quantile)
-  scale: magnitude   # a point head's interval: none (ŷ ± q) | magnitude (ŷ ± q (1 + |ŷ| / s0), s0 = the
-                     # training forces' std: errors grow with the force) | mondrian (ŷ ± q_bin: one
-                     # threshold per bin of |ŷ|, so the val and test mixes of rest and contact frames
-                     # need not match; not the default: on the synthetic liver, contact_tcn, fresh seeds
-                     # 5–7, it covered 0.945 ± 0.019 of test, the val block's presses set a wide contact bin)
+  scale: mondrian    # a point head's interval: mondrian (ŷ ± q_bin: one threshold per bin of |ŷ|, so the
+                     # frames in contact get their own; the default since 2026-12-24: over 8 runs of the main
+                     # job on six draws and 3 of calibration_liver it kept the marginal coverage of magnitude
+                     # (0.835 against 0.841, 0.905 against 0.899) and covered the test frames at or above
+                     # 20 N 0.74 and 0.91 of the time against 0.58 and 0.75, docs/results.md) | magnitude
+                     # (ŷ ± q (1 + |ŷ| / s0), s0 = the training forces' std: errors grow with the force)
+                     # | none (ŷ ± q)
   bins: null         # mondrian: |ŷ| bin edges (N); null → one edge, the rest / contact split of the
                      # training forces (Otsu on log(1 + |F|), forcevision/intervals.py: otsu_edge)
   calibrate_on: val  # val: the val split. Where val also picks the checkpoint and stops training (the

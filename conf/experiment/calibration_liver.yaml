@@ -8,9 +8,9 @@
 # - By default val also picks the best epoch and stops training; the epoch kept is then the one whose val
 #   residuals happened to be smallest, and intervals calibrated on them are optimistic. Here training runs
 #   its 40 epochs and keeps the last.
-# Over seeds 0-2 (docs/results.md): 0.900 ± 0.005 of test covered on this draw, 0.887 ± 0.028 and
-# 0.932 ± 0.010 on two others (data.synthetic.seed=1, 2); with val selection the three draws gave 0.899,
-# 0.875 and 0.924. tests/slow/test_interval_calibration.py runs seed k on draw k.
+# Seed k on draw k (tests/slow/test_interval_calibration.py, docs/results.md): the default Mondrian interval
+# covers 0.907 / 0.876 / 0.933 of test, and 0.898 / 0.905 / 0.921 of the test frames at or above 20 N
+# (intervals.scale=magnitude: 0.903 / 0.873 / 0.921, and 0.773 / 0.708 / 0.776 at or above 20 N).
 #   python -m forcevision -m experiment=calibration_liver seed=0,1,2
 defaults:
   - override /data: synthetic_liver

@@ -10,6 +10,7 @@ import torch
 
 from forcevision import pipeline
 from forcevision.eval import load_checkpoint
+from forcevision.intervals import Conformal
 from forcevision.models.estimator import ForceEstimator
 
 
@@ -37,11 +38,15 @@ def test_uncertainty_heads_are_copies_of_the_head_and_leave_the_force_alone():
 
 
 @pytest.mark.parametrize(
-    ("uncertainty", "kind", "extra", "calibrate_on"),
-    [("none", "magnitude", [], "val"), ("gaussian", "scaled", ["scale"], "calib")],
+    ("uncertainty", "scale", "kind", "extra", "calibrate_on"),
+    [
+        ("none", None, "mondrian", [], "val"),  # the default score of a point head
+        ("none", "magnitude", "magnitude", [], "val"),
+        ("gaussian", None, "scaled", ["scale"], "calib"),
+    ],
 )
 def test_a_run_calibrates_on_held_out_frames_writes_intervals_and_keeps_them_in_the_checkpoint(
-    compose, uncertainty, kind, extra, calibrate_on
+    compose, uncertainty, scale, kind, extra, calibrate_on
 ):
     # calib: a calib split of >= 9 frames (a finite 90 % threshold) held out of the end of every val block
     held_out = ["data.split.calibration=0.5", "data.synthetic.frames=300"] if calibrate_on == "calib" else []
@@ -55,6 +60,7 @@ def test_a_run_calibrates_on_held_out_frames_writes_intervals_and_keeps_them_in_
             f"model.uncertainty={uncertainty}",
             f"intervals.calibrate_on={calibrate_on}",
             *held_out,
+            *([f"intervals.scale={scale}"] if scale else []),
         ]
     )
     metrics = pipeline.run(cfg)
@@ -82,9 +88,8 @@ def test_a_run_calibrates_on_held_out_frames_writes_intervals_and_keeps_them_in_
     assert sum(inside) / len(inside) == pytest.approx(intervals["test"]["coverage"])
     assert json.loads((out / "metrics.json").read_text())["intervals"]["kind"] == kind
     module = load_checkpoint(out / "checkpoints" / "best.ckpt")
-    assert module.calibration == {
-        k: intervals[k] for k in ("kind", "coverage", "q", "n_calibration", "magnitude_n")
-    }
+    assert Conformal.from_dict(module.calibration) == Conformal.from_dict(intervals)
+    assert set(module.calibration) <= set(intervals)  # the fitted calibration, nothing else
     assert set(metrics["alarm"]) == {"val", "test"} | ({"calib"} if calibrate_on == "calib" else set())
     assert metrics["alarm"]["test"]["lookahead_frames"] == 7
     phases = metrics["breakdown"]["test"]["phase"]
