@@ -38,6 +38,7 @@ __all__ = [
     "conformal_quantile",
     "interval_metrics",
     "otsu_edge",
+    "rest_contact_edges",
 ]
 
 KINDS = ("absolute", "magnitude", "mondrian", "scaled", "quantile")
@@ -70,6 +71,15 @@ def otsu_edge(forces: np.ndarray) -> float:
     within[x[1:] == x[:-1]] = np.inf  # a split between equal values is no split
     i = int(np.argmin(within))
     return float(np.expm1(0.5 * (x[i] + x[i + 1])))
+
+
+def rest_contact_edges(forces: np.ndarray) -> list[float]:
+    """Mondrian's default |ŷ| bin edges (N) from the training forces: ``[otsu_edge(forces)]``, or ``[]`` (one
+    bin, the pooled threshold) where they hold fewer than two distinct |F| and so no rest / contact split."""
+    magnitudes = np.abs(np.asarray(forces, np.float64).ravel())
+    if len(np.unique(magnitudes[np.isfinite(magnitudes)])) < 2:
+        return []
+    return [otsu_edge(forces)]
 
 
 _BIN_FIELDS = ("bin_edges", "bin_q", "bin_n")
@@ -141,8 +151,8 @@ class Conformal:
     ) -> Conformal:
         """Kind ``mondrian``: the split-conformal threshold of |y − ŷ| within each bin of |ŷ| (the pooled
         threshold for a bin with too few frames for its own)."""
-        edges = tuple(float(e) for e in bin_edges)
-        if not edges or not np.all(np.isfinite(edges)) or np.any(np.diff(edges) <= 0):
+        edges = tuple(float(e) for e in bin_edges)  # none: one bin, the pooled threshold
+        if not np.all(np.isfinite(edges)) or np.any(np.diff(edges) <= 0):
             raise ValueError(f"intervals.bins: edges must be finite, ascending forces (N), got {list(edges)}")
         scores, bins = np.abs(y - yhat), _bins(yhat, edges)
         pooled = conformal_quantile(scores, 1.0 - coverage)

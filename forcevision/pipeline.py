@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -344,11 +345,18 @@ def _check_scored_once(
 def interval_bins(bins: Any, dm: ForceDataModule) -> list[float]:
     """``intervals.scale=mondrian``'s |ŷ| bin edges (N): ``intervals.bins`` as given, or for null the
     rest / contact split of the training targets (:func:`forcevision.intervals.otsu_edge`, no val or test
-    frame read)."""
-    from forcevision.intervals import otsu_edge
+    frame read), or none (one bin, with a warning) where the training forces hold no such split."""
+    from forcevision.intervals import rest_contact_edges
 
     if bins is None:
-        return [otsu_edge(dm.targets("train"))]
+        edges = rest_contact_edges(dm.targets("train"))
+        if not edges:
+            warnings.warn(
+                "intervals.scale=mondrian: the training forces hold fewer than two distinct values, so there "
+                "is no rest / contact split; the interval has one threshold for every frame",
+                stacklevel=2,
+            )
+        return edges
     if isinstance(bins, (str, bytes)) or not isinstance(bins, Sequence) or not len(bins):
         raise ValueError(
             f"intervals.bins: null (the training forces' split) or a list of forces (N), got {bins!r}"

@@ -9,7 +9,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from forcevision.intervals import Conformal, calibrate_rows, interval_metrics, otsu_edge
+from forcevision.intervals import (
+    Conformal,
+    calibrate_rows,
+    interval_metrics,
+    otsu_edge,
+    rest_contact_edges,
+)
 from forcevision.pipeline import interval_bins
 
 
@@ -79,7 +85,7 @@ def test_mondrian_calibration_round_trips_through_plain_values():
     np.testing.assert_array_equal(restored.interval(yhat)[0], fitted.interval(yhat)[0])
     with pytest.raises(ValueError, match="bin_edges"):
         Conformal.from_dict({**values, "bin_q": values["bin_q"][:2]})
-    for bad in ([], [30.0, 5.0], [float("nan")]):
+    for bad in ([30.0, 5.0], [float("nan")]):  # [] is one bin (below)
         with pytest.raises(ValueError, match="intervals.bins"):
             Conformal.fit(y, yhat, 0.9, bin_edges=bad)
 
@@ -107,8 +113,26 @@ def test_calibrate_rows_writes_per_bin_intervals_and_bins_come_from_the_training
     dm = SimpleNamespace(targets=lambda split: {"train": train}[split])  # only the training forces are read
     assert interval_bins(None, dm) == [pytest.approx(otsu_edge(train))]
     assert interval_bins([5, 20.5], dm) == [5.0, 20.5]
-    with pytest.raises(ValueError, match="intervals.bins"):
-        interval_bins("otsu", dm)
+    for bad in ("otsu", []):  # a list of edges, or null for the training forces' split
+        with pytest.raises(ValueError, match="intervals.bins"):
+            interval_bins(bad, dm)
+
+
+def test_training_forces_without_a_rest_contact_split_give_one_bin_with_a_warning():
+    """A quick check's few training frames (or a recording without contact) can hold one force value only:
+    the default Mondrian interval then has one bin, the pooled threshold, and says so."""
+    assert rest_contact_edges(np.full(10, 2.0)) == [] and rest_contact_edges(np.array([2.0, -2.0])) == []
+    assert rest_contact_edges(np.array([1.0, 1.0, 50.0])) == [otsu_edge(np.array([1.0, 1.0, 50.0]))]
+    dm = SimpleNamespace(targets=lambda split: {"train": np.zeros(12)}[split])
+    with pytest.warns(UserWarning, match="no rest / contact split"):
+        assert interval_bins(None, dm) == []
+    rng = np.random.default_rng(3)
+    y, yhat = rng.normal(0, 5, 200), rng.normal(0, 5, 200)
+    one_bin = Conformal.fit(y, yhat, 0.9, bin_edges=[])
+    plain = Conformal.fit(y, yhat, 0.9)
+    assert one_bin.kind == "mondrian" and one_bin.bin_q == (plain.q,) == (one_bin.q,)
+    assert np.allclose(one_bin.interval(yhat), plain.interval(yhat))
+    assert Conformal.from_dict(one_bin.to_dict()) == one_bin
 
 
 def test_a_mondrian_run_saves_its_bins_and_the_stream_uses_them(compose):
