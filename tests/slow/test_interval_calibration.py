@@ -4,12 +4,13 @@ of it: ``python -m forcevision -m experiment=calibration_liver seed=0,1,2 'data.
 
 Acceptance (issue 14): nominal 90 % intervals cover 88–92 % of the test frames, mean over three seeds, with
 the spread and the mean width reported. The calibration is the default (split conformal on val, the Mondrian
-score: a threshold for the frames predicted at rest and one for those in contact), fitted on val only; the test frames are never read for it, and val picks neither the epoch nor when
-to stop, so the model does not depend on the frames that calibrate it. Each seed is its own draw of the
-benchmark, so the mean is over the data as well as the initial weights: 0.907 / 0.876 / 0.933 (2026-12-22,
-docs/results.md, "Calibration frames that select nothing"; 0.903 / 0.873 / 0.921 with the magnitude score).
-The intervals hold in contact too: the test frames at or above 20 N are covered at 0.85 or more on the mean
-(0.898 / 0.905 / 0.921; the magnitude score, the default before 2026-12-24, gave 0.773 / 0.708 / 0.776).
+score: one threshold for the frames predicted at rest and one for those in contact), fitted on val only; the
+test frames are never read for it, and val picks neither the epoch nor when to stop, so the model does not
+depend on the frames that calibrate it. Each seed is its own draw of the benchmark, so the mean is over the
+data as well as the initial weights: 0.907 / 0.876 / 0.933 (2026-12-24, docs/results.md, "Intervals that hold
+in contact"; 0.903 / 0.873 / 0.921 with the magnitude score, the default before). The intervals hold in
+contact too: the test frames at or above 20 N are covered 0.85 or more on the mean (0.898 / 0.905 / 0.921;
+the magnitude score gave 0.773 / 0.708 / 0.776).
 """
 
 from __future__ import annotations
