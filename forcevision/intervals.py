@@ -75,9 +75,10 @@ def otsu_edge(forces: np.ndarray) -> float:
 
 def rest_contact_edges(forces: np.ndarray) -> list[float]:
     """Mondrian's default |ŷ| bin edges (N) from the training forces: ``[otsu_edge(forces)]``, or ``[]`` (one
-    bin, the pooled threshold) where they hold fewer than two distinct |F| and so no rest / contact split."""
+    bin, the pooled threshold) where every |F| is the same finite value and so no rest / contact split
+    exists (non-finite or missing forces stay :func:`otsu_edge`'s error)."""
     magnitudes = np.abs(np.asarray(forces, np.float64).ravel())
-    if len(np.unique(magnitudes[np.isfinite(magnitudes)])) < 2:
+    if len(magnitudes) and np.isfinite(magnitudes).all() and magnitudes.min() == magnitudes.max():
         return []
     return [otsu_edge(forces)]
 

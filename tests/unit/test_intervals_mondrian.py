@@ -123,6 +123,8 @@ def test_training_forces_without_a_rest_contact_split_give_one_bin_with_a_warnin
     the default Mondrian interval then has one bin, the pooled threshold, and says so."""
     assert rest_contact_edges(np.full(10, 2.0)) == [] and rest_contact_edges(np.array([2.0, -2.0])) == []
     assert rest_contact_edges(np.array([1.0, 1.0, 50.0])) == [otsu_edge(np.array([1.0, 1.0, 50.0]))]
+    with pytest.raises(ValueError, match="otsu_edge"):  # a NaN force is an error, not one bin
+        rest_contact_edges(np.array([np.nan, 2.0, 2.0]))
     dm = SimpleNamespace(targets=lambda split: {"train": np.zeros(12)}[split])
     with pytest.warns(UserWarning, match="no rest / contact split"):
         assert interval_bins(None, dm) == []
