@@ -16,7 +16,7 @@ import json
 
 import torch
 
-from forcevision.bench import _median_ms
+from forcevision.cli.bench import _median_ms
 from forcevision.models.estimator import ForceEstimator
 
 #: the heads measured: (encoders, fusion, temporal head) of the composition

@@ -1,5 +1,5 @@
 """Fine-tuning step vs forward pass, frames/s, with glibc's default allocator settings and with
-``forcevision.runtime.keep_freed_memory`` (freed activations kept in the heap), side by side in one run.
+``forcevision.utils.runtime.keep_freed_memory`` (freed activations kept in the heap), side by side in one run.
 
 Each (encoder, allocator) pair runs in its own subprocess (mallopt is process-wide), one after another:
     python bench/finetune_step.py [--steps 6] [--threads 2]
@@ -34,9 +34,9 @@ def child(case: str, keep: bool, steps: int, threads: int) -> dict:
     os.environ["FORCEVISION_OFFLINE"] = "1"
     import torch
 
-    from forcevision import discovery
+    from forcevision.registry import discovery
     from forcevision.registry import ENCODERS
-    from forcevision.runtime import keep_freed_memory, page_faults
+    from forcevision.utils.runtime import keep_freed_memory, page_faults
 
     torch.set_num_threads(threads)
     applied = keep_freed_memory(keep) if keep else False

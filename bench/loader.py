@@ -61,7 +61,7 @@ def sample_store(tmp: Path) -> tuple[Recording, str]:
     from forcevision.data.store import open_store, write_store
 
     if SHARED_SAMPLE.is_dir():
-        from forcevision.ingest import ingest
+        from forcevision.cli.ingest import ingest
 
         out, _ = ingest("gao2018", SHARED_SAMPLE.resolve(), tmp / "store", show=False)
         return open_store(out), f"shared gao2018-liver-1-1 store ({len(open_store(out))} frames)"

@@ -20,8 +20,8 @@ import torch
 def sequence_head_speed(
     frames: int = 1000, in_dim: int = 1792, repeats: int = 5, threads: int | None = 1
 ) -> dict[str, float]:
-    """:func:`forcevision.bench.sequence_head_speed` on ``threads`` torch threads (None: torch's default)."""
-    from forcevision.bench import sequence_head_speed as measure
+    """:func:`forcevision.cli.bench.sequence_head_speed` on ``threads`` torch threads (None: torch's default)."""
+    from forcevision.cli.bench import sequence_head_speed as measure
 
     if threads is not None:
         torch.set_num_threads(threads)

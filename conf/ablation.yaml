@@ -1,6 +1,6 @@
-# usage: python -m forcevision.ablation sweep=EXPERIMENT [key=value …] [-- TRAINING OVERRIDES …]
-#    or: python -m forcevision.ablation sweep_dir=DIR [split=test|val]   (rebuild the tables of a finished sweep)
-# Ablation tables like the paper's Table 1: runs the multirun of forcevision.train that an experiment
+# usage: python -m forcevision ablation sweep=EXPERIMENT [key=value …] [-- TRAINING OVERRIDES …]
+#    or: python -m forcevision ablation sweep_dir=DIR [split=test|val]   (rebuild the tables of a finished sweep)
+# Ablation tables like the paper's Table 1: runs the multirun of forcevision.cli.train that an experiment
 # declares (e.g. sweep=ablation_liver: 4 models × 3 seeds) with one data.margin for every job, so single-frame and
 # windowed heads are scored on the same target frames; at its end results.md, results.csv and
 # mae_against_epoch.png land in the sweep dir. Overrides after -- go to every training job as they are,

@@ -1,4 +1,4 @@
-# usage: python -m forcevision.bench [quick=true] [out=bench.json] [docs=docs/performance.md] [key=value …]
+# usage: python -m forcevision bench [quick=true] [out=bench.json] [docs=docs/performance.md] [key=value …]
 # One inference benchmark (issue 11): encode once per frame vs once per window, the sequence-level TCN,
 # all-in streaming fps (lite0 + PointNet + causal TCN; the paper's VGG16 RPC-TCN), VGG16 against the bf16
 # matmul rate, ONNX agreement and latency. Side by side in one run: read the ratios, not the absolute times.

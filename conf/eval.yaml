@@ -1,4 +1,4 @@
-# Evaluate a checkpoint on any data: python -m forcevision.eval ckpt_path=<file> data=<name> data.root=<dir>
+# Evaluate a checkpoint on any data: python -m forcevision eval ckpt_path=<file> data=<name> data.root=<dir>
 # data.split=all evaluates every window of the given recordings (else the data config's val and test).
 defaults:
   - _self_

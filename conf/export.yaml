@@ -1,4 +1,4 @@
-# usage: python -m forcevision.export ckpt_path=FILE out=DIR [format=onnx] [opset=18] [check=true] [runs=20]
+# usage: python -m forcevision export ckpt_path=FILE out=DIR [format=onnx] [opset=18] [check=true] [runs=20]
 # Export a checkpoint for deployment (see docs/export.md): one ONNX graph per encoder slot (frames [N, ...] as
 # the data layer delivers them → raw features [N, D]), one head graph (raw features {slot: [B, W, D]} → force
 # in newtons [B]) and manifest.json. check=true runs every graph in onnxruntime against torch on seeded random

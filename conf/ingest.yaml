@@ -1,4 +1,4 @@
-# usage: python -m forcevision.ingest format=gao2018|folder|video|video_csv|rosbag source=PATH out=PATH [key=value …]
+# usage: python -m forcevision ingest format=gao2018|folder|video|video_csv|rosbag source=PATH out=PATH [key=value …]
 # Ingest a raw recording into the store (see docs/data-format.md): read SOURCE in FORMAT, synchronise the
 # force with the frames, write the store at OUT. The source is never modified.
 format: ???          # gao2018 | folder | video | video_csv (a video + force CSV pair, no depth) | rosbag

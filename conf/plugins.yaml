@@ -1,4 +1,4 @@
-# usage: python -m forcevision.plugins [json=true] [plugins.dirs=[DIR,…]]
+# usage: python -m forcevision plugins [json=true] [plugins.dirs=[DIR,…]]
 # List every registered component (encoders, fusion ops, temporal heads) with its origin (module and
 # distribution) and signature, and the plugins that failed to load.
 defaults:

@@ -1,4 +1,4 @@
-# usage: python -m forcevision.ply source=PATH out=DIR [frames=[0,10]] [cloud=encoder|full] [recording=NAME]
+# usage: python -m forcevision ply source=PATH out=DIR [frames=[0,10]] [cloud=encoder|full] [recording=NAME]
 # Export depth frames as point clouds in PLY files (see docs/data-format.md), one <recording>_<frame>.ply per
 # frame, binary little-endian, for MeshLab, CloudCompare or Open3D. cloud=encoder writes exactly the points
 # the PointNet encoder sees (sampled and normalised as points.* says); cloud=full every valid depth pixel in

@@ -1,4 +1,4 @@
-# usage: python -m forcevision.predict ckpt_path=FILE source=PATH [out=DIR] [threshold_n=N] [key=value …]
+# usage: python -m forcevision predict ckpt_path=FILE source=PATH [out=DIR] [threshold_n=N] [key=value …]
 # Predict tool–tissue force with a trained checkpoint on new data, force sensor or not (docs/evaluation.md).
 # SOURCE: a video file (RGB; optional depth=DIR of 16-bit PNGs), a folder of PNG/JPG frames (sorted by name),
 # or a recording: a store, a gao2018 folder, a folder- or video-format recording, or a folder of them.
@@ -26,7 +26,7 @@ extract:             # each frame is encoded once
   precision: null    # null → the precision the checkpoint was trained with (its features)
   device: auto       # auto | cpu | cuda; the head runs there too
   num_workers: 0
-metrics:             # sources with forces only (metrics.json, scored like forcevision.eval)
+metrics:             # sources with forces only (metrics.json, scored like forcevision.cli.eval)
   bin_width: null    # null → the checkpoint's
 plugins:
   dirs: []           # plugin folders whose components the checkpoint uses

@@ -1,4 +1,4 @@
-# usage: python -m forcevision.stream ckpt_path=FILE source=DIR [lookahead=N] [realtime=true] [max_frames=N]
+# usage: python -m forcevision stream ckpt_path=FILE source=DIR [lookahead=N] [realtime=true] [max_frames=N]
 # Live force estimation: replay a recording (a store or gao2018 folder, or a folder of them) frame by frame
 # through a checkpoint, as a camera would deliver it. Each frame is encoded once per encoder; a frame's force
 # comes out when the head's window around it is complete (at once for a causal head, lookahead frames later
@@ -12,17 +12,17 @@ lookahead: null      # frames an output waits for; null → the checkpoint head'
 realtime: false      # true → push each frame at its timestamp (sleeping in between), as a live camera would
 max_frames: null     # stop after N frames; null → the whole recording
 rest_frames: null    # deformation / indentation / displacement / rgb_change inputs: the rest depth (rest image) is
-                     # the per-pixel median of the first N frames; null → of all frames (as forcevision.eval)
+                     # the per-pixel median of the first N frames; null → of all frames (as forcevision.cli.eval)
 device: cpu          # cpu | cuda | auto
 precision: null      # the encoders' precision: 32 | bf16, or per slot ({rgb: 32, points: bf16});
                      # null → the checkpoint's (its extract_precision)
-onnx: null           # an export folder of this checkpoint (python -m forcevision.export): run its graphs in
+onnx: null           # an export folder of this checkpoint (python -m forcevision export): run its graphs in
                      # onnxruntime instead of torch
 onnx_slots: null     # with onnx: the encoder slots (and `head`) run in onnxruntime, the rest in torch, e.g.
                      # [rgb, head]; null → every slot and the head
 channels_last: false # true → channels-last memory format for the encoders (faster convolutions on GPUs)
 threads: null        # torch CPU threads; null → torch's default (1 is steadier on a busy machine)
-pipeline: false      # true → pipelined (forcevision.stream_pipeline): each frame's preparation (and the
+pipeline: false      # true → pipelined (forcevision.inference.stream_pipeline): each frame's preparation (and the
                      # pipeline_early_slots encoders) in one thread, the other encoders and the head in
                      # another, overlapping across frames; latency is then arrival → force
 pipeline_early_slots: []  # with pipeline: encoder slots run in the preparation thread, e.g. [points]

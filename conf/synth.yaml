@@ -1,4 +1,4 @@
-# usage: python -m forcevision.synth out=DIR [preset=liver|phantom] [n_recordings=6] [frames=400] [seed=0] [key=value …]
+# usage: python -m forcevision synth out=DIR [preset=liver|phantom] [n_recordings=6] [frames=400] [seed=0] [key=value …]
 # Generate the synthetic benchmark (see docs/synthetic.md): one store per recording, out/synth-<preset>-<seed>-<i>.
 # The same options under data.synthetic generate the data in memory for training.
 defaults:

@@ -63,7 +63,7 @@ extract:             # staged feature extraction
   batch_size: 8
   precision: "32"   # 32 | bf16 (autocast). bf16 resolves ~0.4 % and quantises random PointNet features
                      # (their across-frame spread is ~0.2 %), so it is an opt-in for pretrained image encoders;
-                     # the checkpoint records it and forcevision.eval / inference reuse it
+                     # the checkpoint records it and forcevision.cli.eval / inference reuse it
   device: auto       # auto | cpu | cuda
   num_workers: 0
   cache: true        # keep per-frame features in paths.cache_dir, keyed by encoder config + weights hash

@@ -15,13 +15,13 @@ import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 
-from forcevision.config import register_component_configs, to_container
+from forcevision.config.components import register_component_configs, to_container
 from forcevision.data.deformation import deformation_inputs, fit_rest_depths
-from forcevision.finetune import per_frame_targets
+from forcevision.runner.finetune import per_frame_targets
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.models.encoders.deformation_histogram import DeformationHistogramEncoder
 from forcevision.models.encoders.timm_backbone import create_backbone
-from forcevision.paths import config_dir
+from forcevision.utils.paths import config_dir
 
 SPLITS = ("train", "val", "test")
 ALPHAS = (1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)

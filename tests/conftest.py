@@ -28,8 +28,8 @@ def compose_train(overrides: list[str], output_dir: Path, config_name: str = "tr
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import open_dict
 
-    from forcevision.config import register_component_configs
-    from forcevision.paths import config_dir
+    from forcevision.config.components import register_component_configs
+    from forcevision.utils.paths import config_dir
 
     register_component_configs()
     GlobalHydra.instance().clear()
@@ -76,7 +76,7 @@ def run_multirun(tmp_path: Path, overrides: list[str]) -> list[dict]:
 def train_on_liver_sample(tmp_path: Path, overrides: list[str], seed: int) -> tuple[dict, dict]:
     """Train one seed on the shared real sample (blocked split, ``encoder_seed=0``, a feature cache shared by
     the seeds under ``tmp_path``) in ``tmp_path/seed<seed>``: (the returned metrics, the metrics.json)."""
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     out = tmp_path / f"seed{seed}"
     cfg = compose_train(
@@ -102,7 +102,7 @@ def window_module_forces(module, recording):
 
     from forcevision.data.datasets import WindowDataset, collate_windows
     from forcevision.data.windows import WindowSpec
-    from forcevision.inference import TorchBackend
+    from forcevision.inference.backends import TorchBackend
 
     backend = TorchBackend(module)  # the window and point-cloud spec as inference reads them
     spec = WindowSpec(backend.lookbehind, backend.lookahead)

@@ -21,4 +21,4 @@ random_state:
   _target_: forcevision.lit.callbacks.RandomState   # RNG state in every checkpoint, restored on resume
 progress_bar:
   _target_: lightning.pytorch.callbacks.RichProgressBar   # batches done/total, elapsed • ETA, speed, loss;
-                     # drawn on a terminal only, off with quiet=true or FORCEVISION_QUIET=1 (forcevision.progress)
+                     # drawn on a terminal only, off with quiet=true or FORCEVISION_QUIET=1 (forcevision.utils.progress)

@@ -1,7 +1,7 @@
 # @package _global_
 # Table 1 of the paper with both slots read against the recording's rest state, synthetic liver: EfficientNet-Lite0 of frame − rest image
 # in the image slot, the deformation histogram (depth − rest depth) in the depth slot: single-frame, Change-TCN, DH-TCN, both → TCN × seeds.
-#   python -m forcevision.ablation sweep=ablation_lite_change_liver    (one data.margin for every job, from the heads it trains)
+#   python -m forcevision ablation sweep=ablation_lite_change_liver    (one data.margin for every job, from the heads it trains)
 defaults:
   - override /data: synthetic_liver
 
@@ -16,7 +16,7 @@ hydra:
       seed: 0,1,2
   callbacks:
     results_table:
-      ordering:   # the paper's claim, checked in results.md (forcevision.paper_ordering)
+      ordering:   # the paper's claim, checked in results.md (forcevision.evaluation.paper_ordering)
         single: single_frame_change_lite
         image: change_tcn_lite
         depth: dh_tcn

@@ -1,7 +1,7 @@
 # @package _global_
 # Table 1 of the paper with the depth slot as a deformation histogram (depth − rest depth, no place, no weights) and EfficientNet-Lite0
 # in the image slot, synthetic liver: single-frame RGB, RGB-TCN, DH-TCN, RDH-TCN × seeds, one multirun.
-#   python -m forcevision.ablation sweep=ablation_lite_deformation_liver    (one data.margin for every job, from the heads it trains)
+#   python -m forcevision ablation sweep=ablation_lite_deformation_liver    (one data.margin for every job, from the heads it trains)
 defaults:
   - override /data: synthetic_liver
 

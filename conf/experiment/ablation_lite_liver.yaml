@@ -1,7 +1,7 @@
 # @package _global_
 # Table 1 of the paper with a pretrained image backbone offline (EfficientNet-Lite0 in the image slot) on the synthetic liver benchmark: single-frame RGB, RGB-TCN, PC-TCN and RPC-TCN
 # × seeds, one multirun; at its end results.md / results.csv / mae_against_epoch.png land in the sweep dir.
-#   python -m forcevision.ablation sweep=ablation_lite_liver    (one data.margin for every job, from the heads it trains)
+#   python -m forcevision ablation sweep=ablation_lite_liver    (one data.margin for every job, from the heads it trains)
 defaults:
   - override /data: synthetic_liver
 

@@ -1,7 +1,7 @@
 # @package _global_
 # Table 1 of the paper on the synthetic phantom benchmark: single-frame RGB, RGB-TCN, PC-TCN and RPC-TCN
 # × seeds, one multirun; at its end results.md / results.csv / mae_against_epoch.png land in the sweep dir.
-#   python -m forcevision.ablation sweep=ablation_phantom    (one data.margin for every job, from the heads it trains)
+#   python -m forcevision ablation sweep=ablation_phantom    (one data.margin for every job, from the heads it trains)
 defaults:
   - override /data: synthetic_phantom
 

@@ -5,7 +5,7 @@
 # and presses with relaxation off). results.md rows: model [data.synthetic.elastic=...]. To add image models
 # (model=single_frame_rgb,rgb_tcn,...) give the paper's image sizes back: data.synthetic.rgb_size=224
 # data.synthetic.depth_size=151 (the small sizes below are for the state models, which read no image).
-#   python -m forcevision.ablation sweep=hysteresis_phantom    (one data.margin for every job, from the heads it trains)
+#   python -m forcevision ablation sweep=hysteresis_phantom    (one data.margin for every job, from the heads it trains)
 defaults:
   - override /data: synthetic_phantom
 

@@ -1,6 +1,6 @@
 # The synthetic benchmark's generator options (forcevision.synth.generate_recordings arguments): the one
 # place their defaults live. data/synthetic.yaml places them under data.synthetic (data generated in memory
-# for training); synth.yaml at its top level (python -m forcevision.synth writes stores).
+# for training); synth.yaml at its top level (python -m forcevision synth writes stores).
 preset: liver        # liver (soft, viscoelastic, wet) | phantom (stiffer, nearly elastic, matte)
 n_recordings: 6      # recording i: viewpoint views[i % len(views)], instruments alternate
 frames: 400          # per recording, 30 fps; 6 x 400 keeps `make run` within 10 minutes

@@ -25,8 +25,8 @@ from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Recording
 from forcevision.data.sharding import Shard, exchange
 from forcevision.models.estimator import ForceEstimator
-from forcevision.outputs import disk_full_names, sibling_tempfile
-from forcevision.progress import progress_bar
+from forcevision.utils.outputs import disk_full_names, sibling_tempfile
+from forcevision.utils.progress import progress_bar
 
 PRECISIONS = ("32", "bf16")
 log = logging.getLogger(__name__)

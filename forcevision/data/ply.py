@@ -19,7 +19,7 @@ import numpy as np
 from forcevision.data.frames import PointCloudSpec, frame_inputs
 from forcevision.data.geometry import depth_to_points, valid_points_mask
 from forcevision.data.recording import Recording
-from forcevision.outputs import disk_full_names, sibling_tempfile
+from forcevision.utils.outputs import disk_full_names, sibling_tempfile
 
 __all__ = ["CLOUDS", "PlyError", "export_ply", "frame_cloud", "has_depth", "read_ply", "write_ply"]
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from forcevision.data.recording import Intrinsics, Recording
-from forcevision.outputs import disk_full_names, json_safe
+from forcevision.utils.outputs import disk_full_names, json_safe
 
 SCHEMA_VERSION = 1
 META_FILE = "meta.json"

@@ -14,7 +14,7 @@ import lightning as L
 import numpy as np
 import torch
 
-from forcevision.outputs import atomic_write_text
+from forcevision.utils.outputs import atomic_write_text
 
 
 class LearningCurves(L.Callback):

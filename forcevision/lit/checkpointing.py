@@ -17,7 +17,7 @@ from weakref import proxy
 import lightning as L
 from lightning.pytorch.callbacks import ModelCheckpoint
 
-from forcevision.outputs import disk_full_names
+from forcevision.utils.outputs import disk_full_names
 
 __all__ = ["PARTIAL_SUFFIX", "AtomicModelCheckpoint", "partial_path"]
 
@@ -64,7 +64,7 @@ def _move_into_place(tmp: Path, path: Path) -> None:
 class AtomicModelCheckpoint(ModelCheckpoint):
     """``ModelCheckpoint`` whose files are replaced atomically (same options; see the module docstring).
 
-    A full disk raises :class:`forcevision.outputs.DiskFullError` naming the checkpoint; the previous file of
+    A full disk raises :class:`forcevision.utils.outputs.DiskFullError` naming the checkpoint; the previous file of
     that name is left as it was and no partial file remains. Remote paths (``s3://…``) keep Lightning's save.
     """
 

@@ -21,7 +21,7 @@ from forcevision.data.recording import Recording
 from forcevision.data.splits import CALIBRATION_SPLIT, split_recordings
 from forcevision.data.windows import WindowSpec
 from forcevision.lit.sampling import EpochShuffle, loader_generator
-from forcevision.numerics import apply_policy, check_on_nan, feature_faults, recording_faults
+from forcevision.data.numerics import apply_policy, check_on_nan, feature_faults, recording_faults
 
 SPLITS = ("train", "val", CALIBRATION_SPLIT, "test")
 #: batch keys computed from the depth stream (a depth glitch reaches them)
@@ -86,7 +86,7 @@ class ForceDataModule(L.LightningDataModule):
         self.clip_centres = clip_centres  # end-to-end: clips with this many centres instead of windows
         self._max_abs_force = None if max_abs_force is None else float(max_abs_force)
         self.on_nan = check_on_nan(on_nan)
-        #: False for data without force (forcevision.predict on new video): its NaN targets are not faults
+        #: False for data without force (forcevision.cli.predict on new video): its NaN targets are not faults
         self.labelled = bool(labelled)
         #: non-finite frames found and the windows dropped for them (on_nan=skip), for metrics.json
         self.numerical_faults: dict[str, int] = {"skipped_frames": 0, "skipped_windows": 0}
@@ -339,7 +339,7 @@ class ForceDataModule(L.LightningDataModule):
 
     @property
     def eval_splits(self) -> tuple[str, ...]:
-        """The splits evaluated after training (or by forcevision.eval): val, calib (where
+        """The splits evaluated after training (or by forcevision.cli.eval): val, calib (where
         data.split.calibration holds one out) and test, or all."""
         self.setup()
         if "all" in self.splits:

@@ -16,10 +16,10 @@ from torch import Tensor, nn
 from torchmetrics import MeanMetric
 
 from forcevision.lit.bootstrap import block_bootstrap_counts, check_member_bootstrap
-from forcevision.metrics import ForceMetrics, inverse_bin_weights, summarise
+from forcevision.evaluation.metrics import ForceMetrics, inverse_bin_weights, summarise
 from forcevision.models.estimator import ForceEstimator
-from forcevision.numerics import NumericalFaultError, check_on_nan
-from forcevision.targets import TargetStatistics
+from forcevision.data.numerics import NumericalFaultError, check_on_nan
+from forcevision.lit.targets import TargetStatistics
 
 __all__ = [
     "EVAL_SPLITS",
@@ -34,7 +34,7 @@ LOSSES = {"mse": nn.MSELoss, "l1": nn.L1Loss, "huber": nn.HuberLoss}
 #: values of ``ForceLitModule(loss_weighting=...)``
 LOSS_WEIGHTINGS = ("none", "magnitude", "inverse_bin")
 EVAL_SPLITS = ("val", "test")
-#: what a checkpoint records about how its model was built and fed (read back by forcevision.eval)
+#: what a checkpoint records about how its model was built and fed (read back by forcevision.cli.eval)
 PROVENANCE_DEFAULTS: dict[str, Any] = {
     "points": None,
     "plugins": {},
@@ -61,7 +61,7 @@ def sample_weights(
 
     ``none``: ones; ``magnitude``: ``1 + |F| / scale``; ``inverse_bin``: ``bin_weights[i]`` for the
     ``|F|`` bin ``i = floor(|F| / bin_width)``, the last bin open-ended (see
-    :func:`forcevision.metrics.inverse_bin_weights`).
+    :func:`forcevision.evaluation.metrics.inverse_bin_weights`).
     """
     magnitude = force.detach().abs().float()
     if weighting == "none":
@@ -84,11 +84,11 @@ class ForceLitModule(L.LightningModule):
     that large presses are not traded away for many small-force frames: ``none`` (default),
     ``magnitude`` (``w = 1 + |F| / loss_weight_scale``, ``loss_weight_scale`` in newtons) or
     ``inverse_bin`` (``w = targets.bin_weights[floor(|F| / bin_width)]``, last bin open-ended; compute
-    them from the training targets with :func:`forcevision.metrics.inverse_bin_weights`).
+    them from the training targets with :func:`forcevision.evaluation.metrics.inverse_bin_weights`).
     Weights use the reference force in newtons and apply to every loss in ``LOSSES``. Validation and
     test losses and metrics are unweighted.
 
-    ``targets`` are the training targets' statistics (:class:`forcevision.targets.TargetStatistics` or
+    ``targets`` are the training targets' statistics (:class:`forcevision.lit.targets.TargetStatistics` or
     its mapping): normalisation, the percent-of-max divisor and bins, the inverse-bin weights.
     ``provenance`` is only recorded, for evaluation from the checkpoint: the point-cloud spec
     (``points``), the plugins loaded, which slots had pretrained weights, and the staged feature
@@ -101,7 +101,7 @@ class ForceLitModule(L.LightningModule):
     different resamples of the data (bagging) rather than the same batches. None: they share the data.
 
     ``on_nan`` (``stop`` | ``skip``; a training policy, not saved in the checkpoint): a training step whose
-    loss is NaN or Inf raises :class:`~forcevision.numerics.NumericalFaultError` naming the batch and the
+    loss is NaN or Inf raises :class:`~forcevision.data.numerics.NumericalFaultError` naming the batch and the
     global step, or is skipped (no backward, no optimiser step) and counted in ``skipped_steps``.
     """
 
@@ -154,7 +154,7 @@ class ForceLitModule(L.LightningModule):
                 raise ValueError(
                     "loss_weighting='inverse_bin' needs targets.bin_weights (one weight per |force| bin of "
                     "width bin_width from 0; compute them with "
-                    "forcevision.metrics.inverse_bin_weights(train_forces, bin_width))"
+                    "forcevision.evaluation.metrics.inverse_bin_weights(train_forces, bin_width))"
                 )
             if any(not math.isfinite(w) or w <= 0 for w in bin_weights):
                 raise ValueError(
@@ -338,7 +338,7 @@ class ForceLitModule(L.LightningModule):
         as the estimator gives them; None when the checkpoint carries no calibration."""
         if not self.calibration:
             return None
-        from forcevision.intervals import Conformal
+        from forcevision.evaluation.intervals import Conformal
 
         newtons = (
             {k: v.float().cpu().numpy() for k, v in self.uncertainty_in_newtons(extra).items()}

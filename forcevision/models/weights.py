@@ -21,7 +21,7 @@ from urllib.parse import urlparse
 import torch
 from torch import Tensor, nn
 
-from forcevision.safety import safe_load
+from forcevision.utils.safety import safe_load
 
 __all__ = [
     "DOWNLOAD_TIMEOUT_ENV",

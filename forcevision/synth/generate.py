@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 from forcevision.data.recording import Recording
-from forcevision.progress import progress_bar
+from forcevision.utils.progress import progress_bar
 from forcevision.synth.physics import (
     hertz_force,
     lateral_drag,
@@ -343,7 +343,7 @@ def generate_recordings(
     ``noise`` False gives ideal sensors (no force/depth noise, no depth holes); ``rest_fraction`` is the share
     of frames at rest before the first press; ``elastic`` True switches relaxation off (a control: same scene,
     same presses, no hysteresis). ``progress`` gets frame counts; None → the shared bar of
-    :mod:`forcevision.progress` (drawn on a terminal only, never in quiet mode).
+    :mod:`forcevision.utils.progress` (drawn on a terminal only, never in quiet mode).
     """
     p = get_preset(preset, force_scale)
     if elastic:

@@ -10,7 +10,7 @@ import pytest
 
 from forcevision.data.loading import load_recordings
 from forcevision.data.store import open_store
-from forcevision.ingest import ingest
+from forcevision.cli.ingest import ingest
 
 SAMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "gao2018-liver-1-1"
 if not SAMPLE.is_dir():

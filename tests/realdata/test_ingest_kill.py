@@ -19,7 +19,7 @@ pytestmark = requires_shared
 def test_ingest_killed_while_writing_the_store_leaves_nothing_half_read(tmp_path: Path) -> None:
     out = tmp_path / "stores" / "liver-1-1"
     cmd = [
-        sys.executable, "-m", "forcevision.ingest", "format=gao2018", f"source={LIVER_SAMPLE}", f"out={out}",
+        sys.executable, "-m", "forcevision.cli.ingest", "format=gao2018", f"source={LIVER_SAMPLE}", f"out={out}",
         "show=false", f"hydra.run.dir={tmp_path / 'run'}",
     ]  # fmt: skip
 

@@ -27,7 +27,7 @@ KEYS = (
 
 
 def test_quick_bench_writes_every_key(tmp_path):
-    from forcevision.bench import main
+    from forcevision.cli.bench import main
 
     out = tmp_path / "bench.json"
     assert main(["quick=true", f"out={out}", f"hydra.run.dir={tmp_path / 'run'}"]) == 0

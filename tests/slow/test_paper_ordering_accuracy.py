@@ -1,5 +1,5 @@
 """The paper's ordering with a pretrained image backbone offline (issue 9), as the ablation checks it:
-``python -m forcevision.ablation sweep=ablation_lite_change_liver`` (5 models × seeds 0–2, synthetic liver,
+``python -m forcevision ablation sweep=ablation_lite_change_liver`` (5 models × seeds 0–2, synthetic liver,
 blocked split, both slots read against the rest state, the two-slot model's fusion chosen on val MAE).
 
 Measured (docs/results.md, "The paper's ordering, checked by the ablation"): single frame 9.195, Change-TCN
@@ -25,7 +25,7 @@ from tests.conftest import REPO
 def test_the_paper_ordering_holds_on_held_out_blocks(tmp_path: Path) -> None:
     sweep = tmp_path / "sweep"
     cmd = [
-        sys.executable, "-m", "forcevision.ablation", "sweep=ablation_lite_change_liver", f"hydra.run.dir={sweep}",
+        sys.executable, "-m", "forcevision.cli.ablation", "sweep=ablation_lite_change_liver", f"hydra.run.dir={sweep}",
         "--", "logger=none", f"paths.cache_dir={tmp_path / 'cache'}",
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(REPO), "FORCEVISION_OFFLINE": "1"}

@@ -52,7 +52,7 @@ def test_ablation_multirun_ends_with_a_results_table(tmp_path):
     cmd = [
         sys.executable,
         "-m",
-        "forcevision.ablation",
+        "forcevision.cli.ablation",
         "sweep=ablation_liver",
         f"hydra.run.dir={sweep}",  # the ablation's run folder is the sweep
         "--",  # the rest goes to every training job

@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 import pytest
 
-from forcevision.hydra_app import logging_restored
-from forcevision.plugins import main as plugins_main
+from forcevision.config.app import logging_restored
+from forcevision.cli.plugins import main as plugins_main
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -75,8 +75,8 @@ def in_process(main: Callable[[], object], prog: str, args: list[str], monkeypat
 @pytest.mark.parametrize(
     ("module", "options"),
     [
-        ("forcevision.train", ["train_mode:", "seed:", "loss:", "model/temporal:", "experiment:"]),
-        ("forcevision.eval", ["ckpt_path: ???", "accelerator:", "extract:", "bin_width:"]),
+        ("forcevision.cli.train", ["train_mode:", "seed:", "loss:", "model/temporal:", "experiment:"]),
+        ("forcevision.cli.eval", ["ckpt_path: ???", "accelerator:", "extract:", "bin_width:"]),
     ],
 )
 def test_train_and_eval_help_and_hydra_keys(module: str, options: list[str], tmp_path, monkeypatch, capsys):
@@ -110,7 +110,7 @@ def test_ingest_accepts_hydra_keys(tmp_path: Path) -> None:
     src = make_folder(tmp_path / "src")
     run_dir, out = tmp_path / "run", tmp_path / "store"
     proc = cli(
-        "forcevision.ingest",
+        "forcevision.cli.ingest",
         "format=folder",
         f"source={src}",
         f"out={out}",
@@ -137,7 +137,7 @@ def test_synth_accepts_hydra_keys(tmp_path: Path) -> None:
 
 def test_plugins_accepts_hydra_keys_and_writes_nothing(tmp_path: Path, monkeypatch, capsys) -> None:
     args = ["json=true", f"plugins.dirs=[{tmp_path / 'none'}]", f"hydra.run.dir={tmp_path / 'run'}"]
-    proc = cli("forcevision.plugins", *args, cwd=tmp_path)
+    proc = cli("forcevision.cli.plugins", *args, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     heads = {row["name"] for row in json.loads(proc.stdout)["components"]["temporal_heads"]}
     assert {"tcn", "lstm", "single_frame"} <= heads
@@ -155,7 +155,7 @@ def test_ablation_accepts_hydra_keys(tmp_path: Path) -> None:
     block = {"mae": 2.0, "percent_of_max": 4.0, "pearson_r": 0.8}
     (job / "metrics.json").write_text(json.dumps({"test": block, "baselines": {}}))
     proc = cli(
-        "forcevision.ablation",
+        "forcevision.cli.ablation",
         f"sweep_dir={tmp_path / 'sweep'}",
         f"hydra.run.dir={tmp_path / 'run'}",
         cwd=tmp_path,

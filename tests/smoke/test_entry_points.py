@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from forcevision import discovery
-from forcevision.pipeline import objective
+from forcevision.registry import discovery
+from forcevision.runner.pipeline import objective
 from tests.unit.test_discovery import TINY_RUN, write_plugin_folder
 
 REPO = Path(__file__).resolve().parents[2]

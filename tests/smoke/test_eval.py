@@ -26,8 +26,8 @@ SAME_DATA = [
 
 
 def test_eval_from_checkpoint_reproduces_test_metrics_and_evaluates_all(tmp_path):
-    from forcevision import eval as fv_eval
-    from forcevision.train import run
+    from forcevision.cli import eval as fv_eval
+    from forcevision.cli.train import run
 
     cache = f"paths.cache_dir={tmp_path / 'cache'}"
     trained = run(compose_train([*TRAIN, cache], tmp_path / "train"))
@@ -76,7 +76,7 @@ def test_eval_from_checkpoint_reproduces_test_metrics_and_evaluates_all(tmp_path
 
 
 def test_eval_names_a_missing_checkpoint(tmp_path):
-    from forcevision import eval as fv_eval
+    from forcevision.cli import eval as fv_eval
 
     cfg = compose_train([f"ckpt_path={tmp_path / 'nope.ckpt'}"], tmp_path / "e", config_name="eval")
     with pytest.raises(FileNotFoundError, match="ckpt_path: .*nope.ckpt' is not a file"):
@@ -84,7 +84,7 @@ def test_eval_names_a_missing_checkpoint(tmp_path):
 
 
 def test_training_run_writes_figures_and_learning_curves(tmp_path):
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     run(compose_train([*TRAIN, f"paths.cache_dir={tmp_path / 'cache'}"], tmp_path / "train"))
     figures = tmp_path / "train" / "figures"
@@ -101,7 +101,7 @@ def test_test_learning_curve_is_opt_in_and_leaves_training_unchanged(tmp_path):
 
     The first run also starts from a cold feature cache and the second from a warm one: the same model.
     """
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     over = [*TRAIN, f"paths.cache_dir={tmp_path / 'cache'}"]
     without = run(compose_train(over, tmp_path / "without"))
@@ -118,8 +118,8 @@ def test_checkpoint_carries_the_extraction_precision_and_eval_reuses_it(tmp_path
     """bf16 features in training → bf16 features in evaluation (with eval's default precision: null)."""
     import torch
 
-    from forcevision import eval as fv_eval
-    from forcevision.train import run
+    from forcevision.cli import eval as fv_eval
+    from forcevision.cli.train import run
 
     cache = f"paths.cache_dir={tmp_path / 'cache'}"
     trained = run(compose_train([*TRAIN, "extract.precision=bf16", cache], tmp_path / "train"))
@@ -152,8 +152,8 @@ def test_percent_of_max_uses_the_checkpoints_training_max_on_any_data(tmp_path):
     """The same checkpoint on two datasets with different largest forces: one divisor, the training one."""
     import torch
 
-    from forcevision import eval as fv_eval
-    from forcevision.train import run
+    from forcevision.cli import eval as fv_eval
+    from forcevision.cli.train import run
 
     trained = run(compose_train([*TRAIN, f"paths.cache_dir={tmp_path / 'cache'}"], tmp_path / "train"))
     ckpt = tmp_path / "train" / "checkpoints" / "best.ckpt"

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from forcevision.train import run
+from forcevision.cli.train import run
 
 EXPERIMENT_DIR = Path(__file__).resolve().parents[2] / "conf" / "experiment"
 EXPERIMENTS = sorted(p.stem for p in EXPERIMENT_DIR.glob("*.yaml"))
@@ -37,7 +37,7 @@ def test_there_are_experiments():
 
 @pytest.mark.parametrize("experiment", SWEEPS)
 def test_every_model_of_a_sweep_composes_and_passes_the_checks(experiment, compose):
-    from forcevision.validation import check_composition
+    from forcevision.config.keys import check_composition
 
     params = sweep_params(experiment)
     assert params.get("model"), f"{experiment}: a sweep over models"
@@ -80,7 +80,7 @@ def test_default_trainer_uses_a_gpu_where_there_is_one(compose):
 
 def test_end_to_end_mode_trains_on_clips_of_raw_frames(compose):
     from forcevision.data.clips import ClipDataset
-    from forcevision.pipeline import assemble
+    from forcevision.runner.pipeline import assemble
 
     cfg = compose(["experiment=rpctcn_liver", "debug=fast", "train_mode=end_to_end", "logger=none"])
     dm = assemble(cfg).datamodule

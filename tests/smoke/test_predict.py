@@ -1,4 +1,4 @@
-"""forcevision.predict: force on a video, a frame folder or a recording, with or without a force sensor."""
+"""forcevision.cli.predict: force on a video, a frame folder or a recording, with or without a force sensor."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from forcevision import overlay
+from forcevision.evaluation import overlay
 from tests.conftest import LIVER_SAMPLE, compose_train, requires_shared
 
 REPO = Path(__file__).resolve().parents[2]
@@ -35,7 +35,7 @@ HALF_WINDOW = 7
 
 
 def _train(overrides: list[str], out: Path) -> Path:
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     run(compose_train([*overrides, f"paths.cache_dir={out / 'cache'}"], out))
     return out / "checkpoints" / "best.ckpt"
@@ -89,13 +89,13 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 def _predict(overrides: list[str], out: Path) -> dict:
-    from forcevision.predict import run
+    from forcevision.cli.predict import run
 
     return run(compose_train(overrides, out, config_name="predict"))
 
 
 def _eval_all(ckpt: Path, root: Path, out: Path) -> dict[int, float]:
-    from forcevision import eval as fv_eval
+    from forcevision.cli import eval as fv_eval
 
     fv_eval.run(
         compose_train([f"ckpt_path={ckpt}", f"data.root={root}", "data.split=all"], out, config_name="eval")
@@ -124,7 +124,7 @@ def _check_video_outputs(out: Path, frames: int, size: tuple[int, int], fps: flo
 def test_video_without_forces_gets_a_row_per_frame_a_plot_and_an_overlay(rgb_ckpt, store, tmp_path):
     """A video made from synthetic frames, through the command line's main (out defaults to the run dir)."""
     from forcevision.data.store import open_store
-    from forcevision.predict import main
+    from forcevision.cli.predict import main
 
     rec = open_store(store)
     video = _write_video(tmp_path / "clip.mp4", np.asarray(rec.rgb), fps=25.0)
@@ -136,7 +136,7 @@ def test_video_without_forces_gets_a_row_per_frame_a_plot_and_an_overlay(rgb_ckp
 
 @requires_shared
 def test_video_of_the_shared_liver_sample(rgb_ckpt, tmp_path):
-    from forcevision.predict import detect_source
+    from forcevision.cli.predict import detect_source
 
     files = [LIVER_SAMPLE / "rgbimage1-1" / f"data{i}.png" for i in range(1, 61)]
     frames = np.stack([cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB) for f in files])
@@ -198,7 +198,7 @@ def test_frame_folder_with_depth_equals_eval_on_the_recording(pc_ckpt, store, tm
 def test_depth_checkpoint_on_an_rgb_video_fails_before_reading_or_encoding(
     pc_ckpt, store, tmp_path, monkeypatch, capsys
 ):
-    from forcevision import predict
+    from forcevision.cli import predict
     from forcevision.data.store import open_store
 
     def forbidden(*args, **kwargs):
@@ -218,7 +218,7 @@ def test_depth_checkpoint_on_an_rgb_video_fails_before_reading_or_encoding(
 def test_help_lists_the_options(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(REPO), "FORCEVISION_OFFLINE": "1"}
     proc = subprocess.run(
-        [sys.executable, "-m", "forcevision.predict", "--help"],
+        [sys.executable, "-m", "forcevision.cli.predict", "--help"],
         capture_output=True,
         text=True,
         cwd=tmp_path,
@@ -226,14 +226,14 @@ def test_help_lists_the_options(tmp_path):
         timeout=120,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.startswith("usage: python -m forcevision.predict ")
+    assert proc.stdout.startswith("usage: python -m forcevision predict ")
     for option in ("ckpt_path: ???", "source: ???", "out: null", "threshold_n: null", "depth:", "fps:"):
         assert option in proc.stdout, option
     assert "hydra.run.dir=DIR" in proc.stdout and list(tmp_path.iterdir()) == []
 
 
 def test_source_errors_name_the_key(rgb_ckpt, store, tmp_path):
-    from forcevision.predict import detect_source
+    from forcevision.cli.predict import detect_source
 
     (tmp_path / "notes.txt").write_text("x")
     with pytest.raises(ValueError, match="source: .*notes.txt' is a file but not a video"):

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from forcevision.ablation import common_margin, head_margin, job_overrides, main, summarise, to_markdown
+from forcevision.cli.ablation import common_margin, head_margin, job_overrides, main, summarise, to_markdown
 
 
 def _rec(model: str, seed: int, mae: float) -> dict:

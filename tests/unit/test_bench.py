@@ -1,4 +1,4 @@
-"""forcevision.bench: the tables it writes into docs, and its pieces on tiny inputs (no timing asserted)."""
+"""forcevision.cli.bench: the tables it writes into docs, and its pieces on tiny inputs (no timing asserted)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from forcevision import bench
+from forcevision.cli import bench
 
 RESULT = {
     "extract": {"speedup": 12.3, "frames": 80},

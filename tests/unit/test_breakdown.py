@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from forcevision.breakdown import breakdown, contact_phases
+from forcevision.evaluation.breakdown import breakdown, contact_phases
 
 
 def test_phases_of_one_press():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def test_contact_tcn_beats_the_median_by_far_on_held_out_blocks(compose):
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     cfg = compose(
         [

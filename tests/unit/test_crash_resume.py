@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from forcevision.pipeline import LAST_CHECKPOINT, resume_checkpoint
+from forcevision.runner.pipeline import LAST_CHECKPOINT, resume_checkpoint
 
 #: a small composition with shuffling and dropout (both need restoring for an identical resume)
 OVERRIDES = [
@@ -75,7 +75,7 @@ def _env() -> dict:
 
 
 def test_same_seed_and_config_give_identical_metrics_json(compose, tmp_path):
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     metrics = []
     for name in ("first", "second"):

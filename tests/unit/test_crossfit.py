@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from forcevision import pipeline
-from forcevision.crossfit import (
+from forcevision.runner import pipeline
+from forcevision.runner.crossfit import (
     OUT_OF_FOLD_CSV,
     blocked_folds,
     calibration_split,
@@ -21,8 +21,8 @@ from forcevision.crossfit import (
     settings,
 )
 from forcevision.data.windows import WindowSpec
-from forcevision.reporting import event_lines
-from forcevision.validation import CompositionError
+from forcevision.runner.report import event_lines
+from forcevision.config.keys import CompositionError
 from tests.conftest import fuzz
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from forcevision.config import to_container
+from forcevision.config.components import to_container
 from forcevision.data.features import FeatureCache, extract_features
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.sharding import TIMEOUT_ENV, Shard, ShardTimeoutError, timeout_s
@@ -102,7 +102,7 @@ def _sync_worker(rank: int, world: int, port: int, out: str) -> None:
     import torch.distributed as dist
     from torchmetrics import MeanMetric
 
-    from forcevision.metrics import ForceMetrics, summarise
+    from forcevision.evaluation.metrics import ForceMetrics, summarise
 
     dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
     gen = torch.Generator().manual_seed(0)
@@ -119,7 +119,7 @@ def _sync_worker(rank: int, world: int, port: int, out: str) -> None:
 def test_force_metrics_sync_across_two_gloo_processes(tmp_path):
     import socket
 
-    from forcevision.metrics import evaluate_arrays
+    from forcevision.evaluation.metrics import evaluate_arrays
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -237,7 +237,7 @@ def test_the_wait_is_set_by_an_environment_variable(monkeypatch):
 
 # -- evaluation scores each window once --------------------------------------------------------------------
 def test_evaluation_scores_every_test_window_exactly_once(compose):
-    from forcevision.pipeline import _check_scored_once, assemble, evaluate, evaluation_trainer
+    from forcevision.runner.pipeline import _check_scored_once, assemble, evaluate, evaluation_trainer
 
     cfg = compose([*TINY[:5], "trainer.fast_dev_run=false"])  # the slow test's data: 5 val, 9 test windows
     parts = assemble(cfg)

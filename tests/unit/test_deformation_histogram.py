@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from forcevision.discovery import discover
+from forcevision.registry.discovery import discover
 from forcevision.models.encoders.deformation_histogram import (
     DEFAULT_CENTRES_MM,
     DeformationHistogramEncoder,

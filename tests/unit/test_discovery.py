@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from forcevision import discovery
+from forcevision.registry import discovery
 from forcevision.registry import ENCODERS, UnknownComponentError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -155,7 +155,7 @@ class _NamesDataset:
 def test_plugins_cli_lists_components_with_origin_and_signature(tmp_path):
     folder = write_plugin_folder(tmp_path)
     out = subprocess.run(
-        [sys.executable, "-m", "forcevision.plugins", "--json", "--plugin-dir", str(folder)],
+        [sys.executable, "-m", "forcevision.cli.plugins", "--json", "--plugin-dir", str(folder)],
         capture_output=True,
         text=True,
         check=True,

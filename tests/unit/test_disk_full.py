@@ -22,7 +22,7 @@ from forcevision.data.features import FeatureCache
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.store import open_store, write_store
 from forcevision.lit.checkpointing import AtomicModelCheckpoint, partial_path
-from forcevision.outputs import DiskFullError, atomic_write_text, sibling_tempfile
+from forcevision.utils.outputs import DiskFullError, atomic_write_text, sibling_tempfile
 
 
 def enospc() -> OSError:
@@ -336,7 +336,7 @@ def test_default_callbacks_config_uses_the_atomic_checkpoint(tmp_path: Path) -> 
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    from forcevision.paths import config_dir
+    from forcevision.utils.paths import config_dir
 
     node = OmegaConf.load(config_dir() / "callbacks" / "default.yaml").model_checkpoint
     node.dirpath = str(tmp_path)

@@ -41,7 +41,7 @@ def _nav_pages(nav: list) -> list[str]:
 def test_site_builds_strict_with_generated_reference(tmp_path):
     done = _build(ROOT / "mkdocs.yml", tmp_path / "site")
     assert done.returncode == 0, done.stderr[-4000:]
-    from forcevision import discovery
+    from forcevision.registry import discovery
     from forcevision.registry import REGISTRIES
 
     discovery.ensure_discovered()
@@ -73,7 +73,7 @@ def test_every_docs_page_is_in_the_nav_and_generated_pages_are_not_committed():
     config = yaml.safe_load((ROOT / "mkdocs.yml").read_text())
     nav = set(_nav_pages(config["nav"]))
     on_disk = {p.name for p in (ROOT / "docs").glob("*.md")}
-    from forcevision.reference import PAGES
+    from forcevision.docsite.reference import PAGES
 
     assert on_disk | set(PAGES) == nav
     assert not on_disk & set(PAGES)  # generated at build time only

@@ -7,8 +7,8 @@ import csv
 import pytest
 import torch
 
-from forcevision import pipeline
-from forcevision.eval import load_checkpoint
+from forcevision.runner import pipeline
+from forcevision.cli.eval import load_checkpoint
 from forcevision.models.estimator import ForceEstimator
 
 ENC, FUS, HEAD = {"s": {"name": "state"}}, {"name": "attention", "d_model": 16, "n_heads": 2}, {"name": "tcn"}
@@ -95,8 +95,8 @@ def test_training_gives_each_member_its_own_loss(compose):
 
 
 def test_an_ensemble_trains_checkpoints_and_streams_as_one_model(compose):
-    from forcevision.inference import TorchBackend
-    from forcevision.stream import StreamingPredictor, recording_frame
+    from forcevision.inference.backends import TorchBackend
+    from forcevision.inference.stream import StreamingPredictor, recording_frame
     from tests.conftest import window_module_forces
 
     cfg = compose(

@@ -16,7 +16,7 @@ from omegaconf import OmegaConf
 pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")
 
-from forcevision.export import (  # noqa: E402 - after the skips
+from forcevision.cli.export import (  # noqa: E402 - after the skips
     MANIFEST,
     ExportCheckError,
     ExportError,
@@ -26,7 +26,7 @@ from forcevision.export import (  # noqa: E402 - after the skips
     onnx_symbolics,
     ort_session,
 )
-from forcevision.hydra_app import logging_restored  # noqa: E402
+from forcevision.config.app import logging_restored  # noqa: E402
 from forcevision.lit.module import ForceLitModule  # noqa: E402
 
 TOL = 1e-4
@@ -279,15 +279,15 @@ def test_help_lists_the_export_options(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert run_cli(["--help"]) == 0
     text = capsys.readouterr().out
-    assert text.startswith("usage: python -m forcevision.export ")
+    assert text.startswith("usage: python -m forcevision export ")
     for option in ("ckpt_path: ???", "format: onnx", "out: ???", "opset:", "check:", "runs:", "shapes:"):
         assert option in text
     assert list(tmp_path.iterdir()) == []
 
 
 def test_slot_backends_mix_onnx_and_torch_and_equal_the_module(points_depth):
-    from forcevision.inference import SlotBackends, TorchBackend
-    from forcevision.stream import stream_backend
+    from forcevision.inference.backends import SlotBackends, TorchBackend
+    from forcevision.inference.stream import stream_backend
 
     module, _, out = points_depth
     torch_backend = TorchBackend(module)

@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from forcevision.data.frames import PointCloudSpec
-from forcevision.finetune import finetune_encoders, per_frame_targets
+from forcevision.runner.finetune import finetune_encoders, per_frame_targets
 from forcevision.models.encoders.state import StateEncoder
-from forcevision.pipeline import assemble
+from forcevision.runner.pipeline import assemble
 from forcevision.synth.generate import generate_recordings
-from forcevision.train import run
+from forcevision.cli.train import run
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,7 @@ def test_finetuning_learns_from_training_frames_only_and_freezes(recordings, mon
     train = {r: frames[frames % 5 != 0] for r in (0, 1)}  # interleaved: the test is the mechanism, not
     val = {r: frames[(frames % 5 == 0) & (frames < 100)] for r in (0, 1)}  # generalisation; test: 100-150
     seen: list[tuple[int, int]] = []
-    import forcevision.finetune as ft
+    import forcevision.runner.finetune as ft
 
     real = ft._FramesWithForce.__getitem__
 

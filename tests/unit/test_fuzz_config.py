@@ -2,7 +2,7 @@
 
 The path is the command line's: ``config.prepare_composition`` (discovery and the strict check of the
 command-line keys), Hydra's compose of ``conf/train.yaml``, resolution of the interpolations, and the
-strict key check of ``forcevision.validation``. The property: a generated override list or YAML file
+strict key check of ``forcevision.config.keys``. The property: a generated override list or YAML file
 composes, or fails with a documented error (Hydra's, OmegaConf's, a YAML parse error, or forcevision's
 ConfigKeyError / CompositionError) whose message names the key at fault (or the YAML file). Examples are
 derandomized and bounded (the first composition imports and discovers everything, about 10 s).
@@ -31,7 +31,7 @@ def documented() -> tuple[type[BaseException], ...]:
     are ValueErrors). Every one must name the key or file at fault, which the tests check."""
     errors: list[type[BaseException]] = [HydraException, OmegaConfBaseException, yaml.YAMLError, ValueError]
     try:
-        from forcevision import validation
+        from forcevision.config.components import keys as validation
     except ImportError:  # pragma: no cover - before strict configs
         return tuple(errors)
     errors += [
@@ -45,7 +45,7 @@ def known_gap(exc: BaseException) -> bool:
 
     Found by this fuzzing: ``model=0`` ("Config group override must be a string or a list. Got int"), a
     defaults entry ``- 1`` ("Unsupported type in defaults : int"), a YAML starting ``# @`` ("Expected header
-    format: KEY VALUE"). A fix belongs in the strict command-line check (forcevision.validation); until
+    format: KEY VALUE"). A fix belongs in the strict command-line check (forcevision.config.keys); until
     then they are accepted here, so the property stays strict for everything else, and the xfail tests at
     the end of this file pin them.
     """
@@ -59,7 +59,7 @@ def known_gap(exc: BaseException) -> bool:
 
 def load(overrides: list[str], run: Path):
     """The command line's path: prepare (discover, check keys), compose, resolve, check keys strictly."""
-    from forcevision.config import prepare_composition
+    from forcevision.config.components import prepare_composition
 
     try:
         prepare_composition(overrides, "train")
@@ -70,7 +70,7 @@ def load(overrides: list[str], run: Path):
     plain.pop("hydra", None)
     OmegaConf.to_container(OmegaConf.create(plain), resolve=True)  # every interpolation resolves
     try:
-        from forcevision.validation import check_keys
+        from forcevision.config.keys import check_keys
     except ImportError:  # pragma: no cover
         return cfg
     check_keys(cfg)

@@ -12,7 +12,7 @@ import pytest
 from forcevision.data.formats.folder import FolderFormatError
 from forcevision.data.formats.video import VideoFormatError
 from forcevision.data.store import open_store
-from forcevision.ingest import ingest, main
+from forcevision.cli.ingest import ingest, main
 
 N = 6
 MS = 1_000_000
@@ -211,7 +211,7 @@ def test_cli_bad_arguments_name_the_key(tmp_path: Path, capsys: pytest.CaptureFi
     run = f"hydra.run.dir={tmp_path / 'run'}"
     assert main(["format=folder", f"source={src}", run]) == 1
     err = capsys.readouterr().err
-    assert "missing out" in err and "usage: python -m forcevision.ingest" in err
+    assert "missing out" in err and "usage: python -m forcevision ingest" in err
     assert main(["format=folder", f"source={src}", f"out={tmp_path / 's'}", "tolerance=3", run]) == 1
     assert "tolerance: unknown key; did you mean sync.tolerance_ms?" in capsys.readouterr().err
     assert main(["format=bag", f"source={src}", f"out={tmp_path / 's'}", run]) == 1

@@ -15,11 +15,11 @@ from forcevision.data.frames import PointCloudSpec, frame_inputs
 from forcevision.data.ply import PlyError, export_ply, frame_cloud, read_ply, write_ply
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.store import open_store
-from forcevision.ingest import ingest
-from forcevision.ingest import main as ingest_main
-from forcevision.ply import frame_list
-from forcevision.ply import main as ply_main
-from forcevision.validation import recording_summaries
+from forcevision.cli.ingest import ingest
+from forcevision.cli.ingest import main as ingest_main
+from forcevision.cli.ply import frame_list
+from forcevision.cli.ply import main as ply_main
+from forcevision.config.keys import recording_summaries
 
 N_FRAMES, FPS, SIZE = 20, 25.0, (32, 24)  # video: 20 frames at 25 fps → every 40 ms, 0..760 ms
 CSV_RATE, CSV_ROWS, CSV_OFFSET_MS = 100.0, 60, 3  # force: 100 Hz from 3 ms → 3..593 ms

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from forcevision.intervals import Conformal, conformal_quantile, interval_metrics
+from forcevision.evaluation.intervals import Conformal, conformal_quantile, interval_metrics
 from tests.conftest import fuzz
 
 
@@ -104,7 +104,7 @@ def test_per_bin_coverage_shows_what_the_marginal_hides():
 
 
 def test_the_summary_line_gives_the_coverage_below_and_above_the_first_force_bin():
-    from forcevision.reporting import event_lines
+    from forcevision.runner.report import event_lines
 
     bins = [
         {"lo": 0.0, "hi": 20.0, "n": 8, "coverage": 1.0, "mean_width": 4.0},

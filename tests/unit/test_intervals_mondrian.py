@@ -9,14 +9,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from forcevision.intervals import (
+from forcevision.evaluation.intervals import (
     Conformal,
     calibrate_rows,
     interval_metrics,
     otsu_edge,
     rest_contact_edges,
 )
-from forcevision.pipeline import interval_bins
+from forcevision.runner.pipeline import interval_bins
 
 
 def _regimes(rng: np.random.Generator, n: int, rest_share: float) -> tuple[np.ndarray, np.ndarray]:
@@ -140,10 +140,10 @@ def test_training_forces_without_a_rest_contact_split_give_one_bin_with_a_warnin
 def test_a_mondrian_run_saves_its_bins_and_the_stream_uses_them(compose):
     """intervals.scale=mondrian end to end: the edge from the training forces in metrics.json, the same
     calibration in the checkpoint, and the streaming predictor's half-width is its bin's threshold."""
-    from forcevision import pipeline
-    from forcevision.eval import load_checkpoint
-    from forcevision.inference import TorchBackend
-    from forcevision.stream import StreamingPredictor, recording_frame
+    from forcevision.runner import pipeline
+    from forcevision.cli.eval import load_checkpoint
+    from forcevision.inference.backends import TorchBackend
+    from forcevision.inference.stream import StreamingPredictor, recording_frame
 
     cfg = compose(
         [

@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from forcevision.reporting import RESULT_COLUMNS, log_results
+from forcevision.runner.report import RESULT_COLUMNS, log_results
 
 FIGURES = ("force_over_time", "correlation", "per_bin_error", "mae_against_epoch")
 
@@ -24,7 +24,7 @@ def fit(compose, tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_SILENT", "true")
     for key in ("WANDB_DIR", "WANDB_CACHE_DIR", "WANDB_CONFIG_DIR", "WANDB_DATA_DIR", "WANDB_ARTIFACT_DIR"):
         monkeypatch.setenv(key, str(tmp_path / "wandb-home"))
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     def _fit(logger: str) -> tuple[Path, dict[str, Any]]:
         cfg = compose(

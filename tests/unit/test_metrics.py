@@ -1,4 +1,4 @@
-"""Unit tests of forcevision.metrics against hand computations in numpy, plus property tests."""
+"""Unit tests of forcevision.evaluation.metrics against hand computations in numpy, plus property tests."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from forcevision.metrics import (
+from forcevision.evaluation.metrics import (
     BIN_COLUMNS,
     BIN_KEYS,
     SUMMARY_KEYS,
@@ -214,7 +214,7 @@ def test_per_bin_error_plot_shows_bias(tmp_path) -> None:
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
-    from forcevision import plots
+    from forcevision.evaluation import plots
 
     out = evaluate_arrays(REF, PRED, max_abs_force=70.0)
     fig = plots.per_bin_error(out["per_bin"], title="test split")

@@ -9,7 +9,7 @@ import pytest
 
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
-from forcevision.numerics import NumericalFaultError, nonfinite_rows
+from forcevision.data.numerics import NumericalFaultError, nonfinite_rows
 from tests.conftest import tiny_recording
 
 SPLIT = {"split": {"method": "blocked"}}
@@ -138,7 +138,7 @@ def _inject_nan_target(monkeypatch, frame: int = 20):
 
 
 def test_run_stops_before_training_on_a_nan_target(compose, monkeypatch):
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     _inject_nan_target(monkeypatch)
     fitted = []
@@ -149,7 +149,7 @@ def test_run_stops_before_training_on_a_nan_target(compose, monkeypatch):
 
 
 def test_run_with_skip_trains_and_reports_the_counts(compose, monkeypatch, tmp_path):
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     _inject_nan_target(monkeypatch)
     metrics = run(compose([*FAST, "on_nan=skip"]))
@@ -176,7 +176,7 @@ def _nan_loss_at(monkeypatch, call: int) -> None:
 
 
 def test_nan_loss_stops_naming_batch_and_step(compose, monkeypatch):
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     _nan_loss_at(monkeypatch, 2)
     with pytest.raises(
@@ -186,7 +186,7 @@ def test_nan_loss_stops_naming_batch_and_step(compose, monkeypatch):
 
 
 def test_nan_loss_step_is_skipped_and_counted(compose, monkeypatch, tmp_path):
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     _nan_loss_at(monkeypatch, 1)
     metrics = run(compose([*FAST, "trainer.fast_dev_run=4", "on_nan=skip"]))

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from forcevision.ablation import main
-from forcevision.paper_ordering import check_ordering, ordering_markdown, roles_from_config
+from forcevision.cli.ablation import main
+from forcevision.evaluation.paper_ordering import check_ordering, ordering_markdown, roles_from_config
 
 ROLES = {
     "single": "single",

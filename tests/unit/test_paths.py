@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from forcevision import paths
+from forcevision.utils import paths
 
 
 def test_clone_layout_finds_top_level_conf():

@@ -40,8 +40,8 @@ def test_the_switch_records_a_download_attempt(network_disabled):
 
 
 def test_a_main_training_job_runs_with_the_network_disabled(compose, network_disabled, monkeypatch):
-    from forcevision.eval import load_checkpoint
-    from forcevision.train import run
+    from forcevision.cli.eval import load_checkpoint
+    from forcevision.cli.train import run
 
     monkeypatch.delenv("FORCEVISION_OFFLINE", raising=False)  # the defaults, not the tests' offline switch
     cfg = compose(
@@ -104,7 +104,7 @@ def test_a_checkpoint_of_a_pretrained_encoder_reloads_without_network_or_its_wei
     import lightning as L
     import torch
 
-    from forcevision.eval import load_checkpoint
+    from forcevision.cli.eval import load_checkpoint
     from forcevision.lit.module import ForceLitModule
 
     weights = tmp_path / "pointnet.pt"

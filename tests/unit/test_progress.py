@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-import forcevision.progress as progress
-from forcevision.progress import (
+import forcevision.utils.progress as progress
+from forcevision.utils.progress import (
     PROGRESS_ENV,
     QUIET_ENV,
     Bar,
@@ -130,7 +130,7 @@ def test_training_callbacks_keep_the_rich_bar_only_where_bars_are_drawn(monkeypa
 
 @pytest.fixture
 def bars(monkeypatch) -> list[tuple[str, Bar]]:
-    """Every bar the loops open, through ``forcevision.progress.progress_bar`` (wherever imported)."""
+    """Every bar the loops open, through ``forcevision.utils.progress.progress_bar`` (wherever imported)."""
     opened: list[tuple[str, Bar]] = []
     real = progress.progress_bar
 
@@ -143,10 +143,10 @@ def bars(monkeypatch) -> list[tuple[str, Bar]]:
             yield bar
 
     import forcevision.data.features
-    import forcevision.ingest
+    import forcevision.cli.ingest
     import forcevision.synth.generate
 
-    for module in (forcevision.synth.generate, forcevision.ingest, forcevision.data.features):
+    for module in (forcevision.synth.generate, forcevision.cli.ingest, forcevision.data.features):
         monkeypatch.setattr(module, "progress_bar", spy)
     return opened
 
@@ -163,7 +163,7 @@ def test_synthesis_counts_every_rendered_frame(bars):
 
 
 def test_synth_cli_quiet_prints_no_bar_but_its_report(tmp_path: Path, capsys, monkeypatch):
-    from forcevision.synth.__main__ import main
+    from forcevision.cli.synth import main
 
     monkeypatch.setenv(PROGRESS_ENV, "1")
     args = [f"out={tmp_path / 'out'}", "n_recordings=1", "frames=16", "rgb_size=32", "depth_size=24"]
@@ -176,7 +176,7 @@ def test_synth_cli_quiet_prints_no_bar_but_its_report(tmp_path: Path, capsys, mo
 
 
 def test_ingest_counts_the_decoded_frames_and_quiet_keeps_the_summary(tmp_path, bars, capsys, monkeypatch):
-    from forcevision.ingest import ingest
+    from forcevision.cli.ingest import ingest
     from tests.unit.test_ingest import N, make_folder
 
     source = make_folder(tmp_path / "src")
@@ -206,7 +206,7 @@ def test_feature_caching_counts_every_encoded_frame(bars):
 
 
 def test_finetuning_trains_under_the_rich_bar_where_bars_are_drawn(monkeypatch, capsys):
-    import forcevision.finetune as ft
+    import forcevision.runner.finetune as ft
     from forcevision.data.frames import PointCloudSpec
     from forcevision.models.encoders.state import StateEncoder
     from forcevision.synth.generate import generate_recordings
@@ -230,7 +230,7 @@ def test_finetuning_trains_under_the_rich_bar_where_bars_are_drawn(monkeypatch, 
 def test_training_draws_its_bars_unless_quiet_and_prints_the_summary(compose, capsys, monkeypatch, quiet):
     """Asked for bars (as a terminal would get them): synthesis, feature caching and Lightning's rich bar;
     ``quiet=true`` leaves only the summary and where the outputs are."""
-    from forcevision.train import run
+    from forcevision.cli.train import run
 
     monkeypatch.setenv(PROGRESS_ENV, "1")
     cfg = compose(["experiment=state_tcn_liver", "debug=fast", f"quiet={str(quiet).lower()}"])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from forcevision import pipeline
+from forcevision.runner import pipeline
 from forcevision.lit.datamodule import ForceDataModule
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -14,7 +14,7 @@ import torch
 from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
 
 from forcevision.lit.module import ForceLitModule
-from forcevision.safety import (
+from forcevision.utils.safety import (
     CHECKPOINT_GLOBALS,
     UnsafeCheckpointError,
     UnsafeConfigError,
@@ -97,7 +97,7 @@ def test_safe_load_refuses_the_payload_and_names_the_file(evil):
 
 
 def test_eval_refuses_the_payload(evil, tmp_path):
-    from forcevision import eval as fv_eval
+    from forcevision.cli import eval as fv_eval
 
     ckpt, marker = evil
     cfg = compose_train([f"ckpt_path={ckpt}"], tmp_path / "eval", config_name="eval")
@@ -107,7 +107,7 @@ def test_eval_refuses_the_payload(evil, tmp_path):
 
 
 def test_predict_cli_refuses_the_payload(evil, tmp_path, capsys):
-    from forcevision.predict import main
+    from forcevision.cli.predict import main
 
     ckpt, marker = evil
     source = tmp_path / "source"
@@ -119,7 +119,7 @@ def test_predict_cli_refuses_the_payload(evil, tmp_path, capsys):
 
 
 def test_stream_cli_refuses_the_payload(evil, tmp_path, capsys):
-    from forcevision.stream import main
+    from forcevision.inference.stream import main
 
     ckpt, marker = evil
     assert main([f"ckpt_path={ckpt}", f"source={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}"]) == 1
@@ -129,7 +129,7 @@ def test_stream_cli_refuses_the_payload(evil, tmp_path, capsys):
 
 
 def test_export_refuses_the_payload(evil, tmp_path):
-    from forcevision.export import export_checkpoint
+    from forcevision.cli.export import export_checkpoint
 
     ckpt, marker = evil
     with pytest.raises(UnsafeCheckpointError, match=REFUSED):
@@ -149,7 +149,7 @@ def test_a_state_dict_file_with_a_payload_is_refused(tmp_path):
 
 
 def test_a_normal_checkpoint_loads_and_predicts_the_same(good_ckpt):
-    from forcevision.eval import load_checkpoint
+    from forcevision.cli.eval import load_checkpoint
 
     path, module = good_ckpt
     assert CHECKPOINT_GLOBALS == ()  # nothing beyond weights_only's tensors and plain containers is needed
@@ -165,7 +165,7 @@ def test_a_normal_checkpoint_loads_and_predicts_the_same(good_ckpt):
 
 
 def test_a_missing_checkpoint_is_named():
-    from forcevision.eval import load_checkpoint
+    from forcevision.cli.eval import load_checkpoint
 
     with pytest.raises(FileNotFoundError, match=r"ckpt_path: '.*nowhere.ckpt' is not a file"):
         load_checkpoint("/nowhere.ckpt")
@@ -173,7 +173,7 @@ def test_a_missing_checkpoint_is_named():
 
 # -- Hydra _target_ allowlist -----------------------------------------------------------------------
 def test_a_callback_target_outside_the_allowlist_is_refused_before_anything_runs(tmp_path, monkeypatch):
-    from forcevision import pipeline
+    from forcevision.runner import pipeline
 
     marker = tmp_path / "payload-ran"
     cfg = compose_train(

@@ -17,9 +17,9 @@ from forcevision.data.datasets import WindowDataset, collate_windows
 from forcevision.data.deformation import estimate_rest_depth
 from forcevision.data.store import write_store
 from forcevision.data.windows import WindowSpec
-from forcevision.inference import InferenceBackend, TorchBackend, frame_to_inputs, recording_features
+from forcevision.inference.backends import InferenceBackend, TorchBackend, frame_to_inputs, recording_features
 from forcevision.lit.module import ForceLitModule
-from forcevision.stream import StreamingPredictor, main, recording_frame
+from forcevision.inference.stream import StreamingPredictor, main, recording_frame
 from forcevision.synth.generate import generate_recordings
 from tests.conftest import window_module_forces
 

@@ -13,9 +13,9 @@ import time
 import pytest
 import torch
 
-from forcevision.inference import TorchBackend
-from forcevision.stream import StreamingPredictor, recording_frame
-from forcevision.stream_pipeline import PipelinedStream, StagedPrediction
+from forcevision.inference.backends import TorchBackend
+from forcevision.inference.stream import StreamingPredictor, recording_frame
+from forcevision.inference.stream_pipeline import PipelinedStream, StagedPrediction
 from forcevision.synth.generate import generate_recordings
 
 # the small modules, one-thread fixture and recording of the sequential predictor's tests
@@ -199,7 +199,7 @@ def test_cli_pipeline_true_writes_the_sequential_forces(tmp_path, capsys) -> Non
 
     from forcevision.data.loading import load_recordings
     from forcevision.data.store import write_store
-    from forcevision.stream import main
+    from forcevision.inference.stream import main
 
     rec = generate_recordings(n_recordings=1, frames=20, rgb_size=32, depth_size=24)[0]
     write_store(rec, tmp_path / "stores" / rec.name)

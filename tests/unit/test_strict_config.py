@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from forcevision.validation import CompositionError, ConfigKeyError, check_overrides
+from forcevision.config.keys import CompositionError, ConfigKeyError, check_overrides
 from tests.conftest import tiny_recording
 
 
@@ -71,7 +71,7 @@ def test_valid_command_lines_pass():
 
 
 def test_train_entry_fails_before_composing(monkeypatch, capsys, no_data):
-    from forcevision import train
+    from forcevision.cli import train
 
     monkeypatch.setattr(sys, "argv", ["forcevision", "experiment=rpctcn_liver", "model.temporal.windw=9"])
     with pytest.raises(SystemExit) as exit_:
@@ -81,7 +81,7 @@ def test_train_entry_fails_before_composing(monkeypatch, capsys, no_data):
 
 
 def test_hydra_apps_report_a_typo_with_suggestions(monkeypatch, capsys, tmp_path):
-    import forcevision.synth.__main__ as synth
+    import forcevision.cli.synth as synth
 
     monkeypatch.setattr(synth, "generate_recordings", lambda **kw: pytest.fail("generated"))
     assert synth.main([f"out={tmp_path}", "framse=10"]) == 1
@@ -116,7 +116,7 @@ def _experiment(tmp_path, body: str) -> list[str]:
     ],
 )
 def test_yaml_typo_fails_before_any_data(body, message, tmp_path, compose, no_data):
-    from forcevision.pipeline import assemble
+    from forcevision.runner.pipeline import assemble
 
     cfg = compose(_experiment(tmp_path, body))
     with pytest.raises(ConfigKeyError) as err:
@@ -125,7 +125,7 @@ def test_yaml_typo_fails_before_any_data(body, message, tmp_path, compose, no_da
 
 
 def test_optional_keys_and_added_components_are_accepted(compose, monkeypatch):
-    from forcevision.validation import check_composition
+    from forcevision.config.keys import check_composition
 
     check_composition(compose(["experiment=rpctcn_liver", "+data.margin=7", "+optim.momentum=0.8"]))
     check_composition(compose(["experiment=rpctcn_liver", "+trainer.gradient_clip_val=1.0"]))
@@ -141,7 +141,7 @@ def _store(tmp_path, rec):
 
 
 def test_point_cloud_encoder_over_data_without_depth(tmp_path, compose, no_data):
-    from forcevision.pipeline import assemble
+    from forcevision.runner.pipeline import assemble
 
     rec = tiny_recording(80, name="no-depth")
     rec.depth = np.zeros((80, 0, 0), np.uint16)  # an RGB-only recording
@@ -154,7 +154,7 @@ def test_point_cloud_encoder_over_data_without_depth(tmp_path, compose, no_data)
 
 
 def test_state_encoder_over_data_without_robot_state(tmp_path, compose, no_data):
-    from forcevision.pipeline import assemble
+    from forcevision.runner.pipeline import assemble
 
     cfg = compose(
         [
@@ -170,7 +170,7 @@ def test_state_encoder_over_data_without_robot_state(tmp_path, compose, no_data)
 
 
 def test_window_longer_than_every_recording(compose, no_data):
-    from forcevision.pipeline import assemble
+    from forcevision.runner.pipeline import assemble
 
     cfg = compose(["experiment=pc_tcn_liver", "debug=fast", "data.synthetic.frames=12"])
     with pytest.raises(CompositionError) as err:
@@ -182,7 +182,7 @@ def test_window_longer_than_every_recording(compose, no_data):
 
 
 def test_window_longer_than_a_split_block(compose, no_data):
-    from forcevision.pipeline import assemble
+    from forcevision.runner.pipeline import assemble
 
     cfg = compose(["experiment=pc_tcn_liver", "debug=fast", "data.synthetic.frames=30"])
     with pytest.raises(CompositionError) as err:
@@ -192,7 +192,7 @@ def test_window_longer_than_a_split_block(compose, no_data):
     assert "too few for data.split.method=blocked (gap 14 between blocks)" in text
     assert "a smaller data.split.gap" in text
     # the same recordings split for a single-frame head
-    from forcevision.validation import check_composition
+    from forcevision.config.keys import check_composition
 
     check_composition(
         compose(
@@ -210,7 +210,7 @@ def test_causal_stream_of_a_centred_head_fails_before_any_frame(tmp_path, capsys
     import lightning as L
 
     from forcevision.lit.module import ForceLitModule
-    from forcevision.stream import StreamingPredictor, main
+    from forcevision.inference.stream import StreamingPredictor, main
 
     rec = tiny_recording(24, name="live")
     module = ForceLitModule(
@@ -242,9 +242,9 @@ def test_causal_stream_of_a_centred_head_fails_before_any_frame(tmp_path, capsys
 
 
 def test_unknown_component_name_is_a_config_key_error(compose, no_data):
-    from forcevision.pipeline import assemble
+    from forcevision.runner.pipeline import assemble
     from forcevision.registry import UnknownComponentError
-    from forcevision.validation import UnknownComponentNameError
+    from forcevision.config.keys import UnknownComponentNameError
 
     with pytest.raises(UnknownComponentNameError) as err:
         assemble(compose(["experiment=rpctcn_liver", "model.temporal.name=tcnn"]))
@@ -255,7 +255,7 @@ def test_unknown_component_name_is_a_config_key_error(compose, no_data):
 def test_a_group_file_without_its_package_header_is_named():
     """An experiment YAML missing '# @package _global_' puts its keys under 'experiment:'; the error says so
     (not the circular 'did you mean experiment?')."""
-    from forcevision.validation import ConfigKeyError, _check_node
+    from forcevision.config.keys import ConfigKeyError, _check_node
 
     schema = {"seed": 0, "trainer": {"max_epochs": 1}}
     with pytest.raises(ConfigKeyError, match="needs '# @package _global_' as its first line"):

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
-from forcevision.reporting import (
+from forcevision.runner.report import (
     RESULT_COLUMNS,
     print_summary,
     results_markdown,

@@ -39,8 +39,8 @@ def _compose(overrides: list[str]):
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
-    from forcevision.config import register_component_configs
-    from forcevision.paths import config_dir
+    from forcevision.config.components import register_component_configs
+    from forcevision.utils.paths import config_dir
 
     register_component_configs()
     GlobalHydra.instance().clear()
@@ -77,7 +77,7 @@ def test_optuna_search_is_a_seeded_tpe_minimisation_over_real_head_and_optimiser
     from hydra.utils import instantiate
 
     from forcevision.registry import TEMPORAL_HEADS
-    from forcevision.validation import check_keys, check_overrides
+    from forcevision.config.keys import check_keys, check_overrides
 
     cmd = ["experiment=contact_tcn_liver", "hparams_search=optuna"]
     check_overrides("train", ["-m", *cmd, "hydra.sweeper.n_trials=2"])  # the strict command-line check passes
@@ -130,7 +130,7 @@ def _train_main(args: list[str], monkeypatch: pytest.MonkeyPatch) -> None:
     test importing torch again); Hydra's global state and its logging setup are put back afterwards."""
     from hydra.core.global_hydra import GlobalHydra
 
-    from forcevision import train
+    from forcevision.cli import train
 
     monkeypatch.setattr(sys, "argv", ["forcevision", *args])
     root = logging.getLogger()
@@ -196,7 +196,7 @@ def test_two_trial_optuna_sweep_selects_the_smallest_validation_metric(optuna_sw
     assert table.count("| contact_tcn [") == 2 and "| baseline: median" in table
 
     # the best parameters paste onto a plain run's command line (docs/sweeps.md: re-run, then read its test row)
-    from forcevision.validation import check_overrides
+    from forcevision.config.keys import check_overrides
 
     rerun = ["experiment=contact_tcn_liver", *(f"{k}={v}" for k, v in results.best_params.items())]
     check_overrides("train", rerun)
@@ -207,7 +207,7 @@ def test_two_trial_optuna_sweep_selects_the_smallest_validation_metric(optuna_sw
 def test_slurm_launcher_composes_with_forcevision_defaults(submitit_launcher):
     from hydra.errors import ConfigCompositionException
 
-    from forcevision.validation import check_overrides
+    from forcevision.config.keys import check_overrides
 
     check_overrides("train", ["-m", "hydra/launcher=slurm", "hydra.launcher.partition=gpu", "seed=0,1"])
     ours = _compose(["experiment=rpctcn_liver", "hydra/launcher=slurm", "hydra.launcher.partition=gpu"])
@@ -243,7 +243,7 @@ def test_slurm_launcher_submits_one_array_with_those_resources(submitit_launcher
     from hydra.types import HydraContext
     from submitit.core.utils import FailedJobError
 
-    from forcevision.train import train_entry
+    from forcevision.cli.train import train_entry
 
     monkeypatch.setenv("PATH", f"{_fake_slurm(tmp_path / 'bin')}{os.pathsep}{os.environ['PATH']}")
     script = tmp_path / "sbatch.sh"

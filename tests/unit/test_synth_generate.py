@@ -10,7 +10,7 @@ import pytest
 
 from forcevision.data.loading import load_recordings
 from forcevision.data.store import write_store
-from forcevision.synth.__main__ import main
+from forcevision.cli.synth import main
 from forcevision.synth.generate import generate_recordings, recording_plan
 
 
@@ -91,7 +91,7 @@ def test_cli_bad_arguments_name_the_key(tmp_path: Path, capsys) -> None:
     assert "frame: unknown key; did you mean frames?" in capsys.readouterr().err
     assert main(["preset=liver", run]) == 1
     err = capsys.readouterr().err
-    assert "missing out" in err and "usage: python -m forcevision.synth" in err
+    assert "missing out" in err and "usage: python -m forcevision synth" in err
     assert main([f"out={tmp_path / 'out'}", "preset=kidney", run]) == 1
     assert "preset 'kidney'" in capsys.readouterr().err and not (tmp_path / "out").exists()
 

@@ -8,9 +8,9 @@ import json
 import pytest
 import torch
 
-from forcevision import pipeline
-from forcevision.eval import load_checkpoint
-from forcevision.intervals import Conformal
+from forcevision.runner import pipeline
+from forcevision.cli.eval import load_checkpoint
+from forcevision.evaluation.intervals import Conformal
 from forcevision.models.estimator import ForceEstimator
 
 
@@ -98,10 +98,10 @@ def test_a_run_calibrates_on_held_out_frames_writes_intervals_and_keeps_them_in_
 
 
 def test_stream_and_predict_give_the_checkpoints_interval(compose, tmp_path):
-    """The calibration saved in the checkpoint reaches the streaming predictor and forcevision.predict."""
-    from forcevision.inference import TorchBackend
-    from forcevision.predict import window_predictions
-    from forcevision.stream import StreamingPredictor, recording_frame
+    """The calibration saved in the checkpoint reaches the streaming predictor and forcevision.cli.predict."""
+    from forcevision.inference.backends import TorchBackend
+    from forcevision.cli.predict import window_predictions
+    from forcevision.inference.stream import StreamingPredictor, recording_frame
 
     cfg = compose(
         [

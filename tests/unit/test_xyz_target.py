@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from forcevision import pipeline
-from forcevision.eval import load_checkpoint
+from forcevision.runner import pipeline
+from forcevision.cli.eval import load_checkpoint
 from forcevision.models.estimator import ForceEstimator
 from forcevision.synth.physics import lateral_drag
-from forcevision.vector_metrics import angle_errors_deg, vector_report
+from forcevision.evaluation.vector_metrics import angle_errors_deg, vector_report
 
 
 def test_angle_errors_of_known_vectors():
@@ -110,13 +110,13 @@ def test_xyz_needs_staged_training(compose):
 
 @pytest.mark.slow  # trains a ResNet18 model, then eval and predict: ~45 s; the default suite is at its budget
 def test_eval_and_predict_of_an_xyz_checkpoint_agree_on_the_tangential_forces(tmp_path):
-    """A 3-axis checkpoint: forcevision.eval scores x, y, z from it, and predict's sequence pass writes the
+    """A 3-axis checkpoint: forcevision.cli.eval scores x, y, z from it, and predict's sequence pass writes the
     same x and y forces (force_x_n, force_y_n) as eval's per-window predictions, within 1e-5 N."""
-    from forcevision import eval as fv_eval
+    from forcevision.cli import eval as fv_eval
     from forcevision.data.store import write_store
-    from forcevision.predict import run as predict_run
+    from forcevision.cli.predict import run as predict_run
     from forcevision.synth.generate import generate_recordings
-    from forcevision.train import run as train_run
+    from forcevision.cli.train import run as train_run
     from tests.conftest import compose_train
 
     train = [

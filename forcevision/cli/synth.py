@@ -1,0 +1,43 @@
+"""CLI: ``python -m forcevision synth out=<dir> preset=liver n_recordings=6 frames=400 seed=0`` writes stores.
+
+A Hydra app on ``conf/synth.yaml`` (every option with its default; ``--help`` lists them); the options
+are :func:`forcevision.synth.generate.generate_recordings`'s arguments plus ``out``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from forcevision.data.store import write_store
+from forcevision.config.app import run_app
+from forcevision.utils.progress import quiet_mode
+from forcevision.synth.generate import generate_recordings
+
+
+def run(cfg: DictConfig) -> int:
+    """Hydra task: generate the recordings, write one store per recording under ``out``, report the rate."""
+    opts = OmegaConf.to_container(cfg, resolve=True)
+    out = Path(str(opts.pop("out")))
+    quiet = opts.pop("quiet", None)
+    total = int(opts["n_recordings"]) * int(opts["frames"])
+    start = time.perf_counter()
+    with quiet_mode(quiet):  # the bar: forcevision.utils.progress (generate_recordings draws it)
+        recs = generate_recordings(**opts)
+    elapsed = time.perf_counter() - start
+    for rec in recs:
+        print(write_store(rec, out / rec.name))
+    print(f"{total} frames in {elapsed:.1f} s: {total / max(elapsed, 1e-9):.0f} frames/s")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """CLI entry point (Hydra, ``conf/synth.yaml``); ``argv`` defaults to ``sys.argv[1:]``; the exit code."""
+    return run_app("synth", run, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
