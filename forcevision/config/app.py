@@ -17,8 +17,8 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from forcevision.utils.paths import config_dir
 from forcevision.registry import UnknownComponentError
+from forcevision.utils.paths import config_dir
 
 __all__ = [
     "HELP_RESOLVER",
@@ -222,7 +222,8 @@ def run_app(
             print(f"{name} failed: {exc}", file=sys.stderr)
             outcome["code"] = 1
 
-    from forcevision.config.keys import ConfigKeyError, check_overrides
+    from forcevision.config.errors import ConfigKeyError
+    from forcevision.config.overrides import check_overrides
 
     try:  # a mistyped key: its full name and the closest valid ones (Hydra says only "not in struct")
         check_overrides(name, list(argv) if argv is not None else sys.argv[1:])

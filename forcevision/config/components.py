@@ -92,7 +92,7 @@ def prepare_composition(overrides: Sequence[str], config_name: str | None = None
     discovery.discover(plugin_dirs=dirs)
     register_component_configs()
     if config_name is not None:
-        from forcevision.config.keys import check_overrides
+        from forcevision.config.overrides import check_overrides
 
         check_overrides(config_name, overrides)
     return dirs

@@ -56,26 +56,18 @@ from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
 from forcevision.models.estimator import ForceEstimator
 from forcevision.models.weights import set_frozen
+from forcevision.runner.composition import check_intervals, no_calib_split
 from forcevision.utils.outputs import run_output_dir, write_predictions
 from forcevision.utils.safety import safe_load
-from forcevision.config.keys import CompositionError
 
 __all__ = [
-    "CALIBRATE_ON",
-    "DEFAULT_FOLDS",
     "OUT_OF_FOLD_CSV",
     "Fold",
     "blocked_folds",
     "calibration_rows",
-    "check_config",
     "fold_gap",
-    "settings",
 ]
 
-#: values of ``intervals.calibrate_on``: the calib split held out of val (data.split.calibration), the val
-#: split itself (which also picked the checkpoint), or either of those pooled with out-of-fold residuals
-CALIBRATE_ON = ("calib", "val", "crossfit")
-DEFAULT_FOLDS = 5
 #: the run dir's file of the out-of-fold predictions (split column: fold1 … foldK), for auditing the calibration
 OUT_OF_FOLD_CSV = "out_of_fold.csv"
 
@@ -99,52 +91,6 @@ class Fold:
     def n_held_out(self) -> int:
         """Target frames the fold's model predicts."""
         return int(sum(len(idx) for _, idx in self.held_out))
-
-
-def settings(intervals: Mapping[str, Any]) -> tuple[str, int]:
-    """``intervals.calibrate_on`` (calib | val | crossfit) and ``intervals.folds`` (an integer >= 2), checked."""
-    how = str(intervals.get("calibrate_on") or "val")
-    if how not in CALIBRATE_ON:
-        raise CompositionError(f"intervals.calibrate_on: unknown '{how}'; valid: {', '.join(CALIBRATE_ON)}")
-    folds = intervals.get("folds", DEFAULT_FOLDS)
-    folds = DEFAULT_FOLDS if folds is None else folds
-    if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)) or folds < 2:
-        raise CompositionError(
-            f"intervals.folds must be an integer >= 2 (blocks per recording), got {folds!r}"
-        )
-    return how, int(folds)
-
-
-def _no_calib_split() -> CompositionError:
-    """The error for ``intervals.calibrate_on=calib`` without frames held out of val."""
-    return CompositionError(
-        "intervals.calibrate_on=calib: data.split.calibration is 0, so no calib split is held out of val; "
-        "set data.split.calibration (e.g. 0.5) or intervals.calibrate_on=val"
-    )
-
-
-def check_config(cfg: Mapping[str, Any]) -> tuple[str, int]:
-    """:func:`settings` of ``cfg.intervals``; for calib a data.split.calibration that holds frames out, and
-    for crossfit a staged run without fine-tuned encoders (before any training: a config error, not a
-    failure after the main model is trained)."""
-    intervals = dict(cfg.get("intervals") or {})
-    how, k = settings(intervals)
-    split = (cfg.get("data") or {}).get("split")
-    asked = how == "calib" and intervals.get("coverage") is not None
-    if asked and isinstance(split, Mapping) and not split.get("calibration"):
-        raise _no_calib_split()
-    if how == "crossfit" and cfg.get("train_mode") != "staged":
-        raise CompositionError(
-            "intervals.calibrate_on=crossfit: needs train_mode=staged (the folds train heads on the cached "
-            f"features), got train_mode={cfg.get('train_mode')}; use intervals.calibrate_on=val"
-        )
-    if how == "crossfit" and list((cfg.get("finetune") or {}).get("slots") or []):
-        raise CompositionError(
-            "intervals.calibrate_on=crossfit: finetune.slots fine-tunes the encoders on every training "
-            "label, so the cached features already saw the held-out blocks; leave finetune.slots empty or "
-            "use intervals.calibrate_on=val"
-        )
-    return how, k
 
 
 def fold_gap(spec: WindowSpec, margin: int = 0, split_gap: int | None = None) -> int:
@@ -210,7 +156,7 @@ def _selection_callbacks(callbacks: Any, dirpath: Path) -> list[Any]:
 def _fresh_module(cfg: DictConfig, module: ForceLitModule) -> ForceLitModule:
     """An untrained copy of the main model: built from the same config under the same seed, its encoders
     frozen, with the main model's feature standardisers and target statistics."""
-    from forcevision.runner.pipeline import estimator_seed
+    from forcevision.runner.assemble import estimator_seed
 
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     hparams = dict(module.hparams)
@@ -234,7 +180,7 @@ def _out_of_fold(
     """Train the fold's model on ``fold.train`` (selected on val) and return its rows on ``fold.held_out``."""
     from hydra.utils import instantiate
 
-    from forcevision.runner.pipeline import evaluate, evaluation_trainer
+    from forcevision.runner.evaluate import evaluate, evaluation_trainer
 
     fresh = _fresh_module(cfg, module)
     fit_dm = _with_splits(
@@ -276,7 +222,7 @@ def calibration_split(how: str, dm: ForceDataModule) -> str:
     split where there is one, else val."""
     held_out = bool(dm.splits.get(CALIBRATION_SPLIT))
     if how == "calib" and not held_out:
-        raise _no_calib_split()
+        raise no_calib_split()
     return CALIBRATION_SPLIT if how == "calib" or (how == "crossfit" and held_out) else "val"
 
 
@@ -286,7 +232,7 @@ def calibration_rows(
     """The split that calibrates (:func:`calibration_split`), the calibration rows beyond its own, and what
     metrics.json says about them: no rows for ``intervals.calibrate_on`` calib or val; the K folds'
     out-of-fold rows for ``crossfit`` (the module docstring), also written to the run dir's out_of_fold.csv."""
-    how, k = check_config(cfg)
+    how, k = check_intervals(cfg)
     split = calibration_split(how, dm)
     n_split = {"calibration_split": split, f"n_{split}": int(sum(len(i) for _, i in dm.splits[split]))}
     if how != "crossfit":

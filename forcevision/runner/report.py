@@ -14,12 +14,12 @@ from typing import Any
 import numpy as np
 from torch import Tensor
 
-from forcevision.evaluation.baselines import median_predictions, nearest_frame_predictions
 from forcevision.data.splits import CALIBRATION_SPLIT
-from forcevision.lit.datamodule import ForceDataModule
+from forcevision.evaluation.baselines import median_predictions, nearest_frame_predictions
 from forcevision.evaluation.metrics import evaluate_arrays
-from forcevision.utils.outputs import write_metrics, write_predictions
 from forcevision.evaluation.vector_metrics import vector_report
+from forcevision.lit.datamodule import ForceDataModule
+from forcevision.utils.outputs import write_metrics, write_predictions
 
 __all__ = [
     "CURVES_FILE",

@@ -37,7 +37,7 @@ def test_there_are_experiments():
 
 @pytest.mark.parametrize("experiment", SWEEPS)
 def test_every_model_of_a_sweep_composes_and_passes_the_checks(experiment, compose):
-    from forcevision.config.keys import check_composition
+    from forcevision.runner.composition import check_composition
 
     params = sweep_params(experiment)
     assert params.get("model"), f"{experiment}: a sweep over models"

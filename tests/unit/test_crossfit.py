@@ -11,18 +11,18 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from forcevision.config.keys import CompositionError
+from forcevision.data.windows import WindowSpec
 from forcevision.runner import pipeline
+from forcevision.runner.composition import check_intervals as check_config
+from forcevision.runner.composition import interval_settings as settings
 from forcevision.runner.crossfit import (
     OUT_OF_FOLD_CSV,
     blocked_folds,
     calibration_split,
-    check_config,
     fold_gap,
-    settings,
 )
-from forcevision.data.windows import WindowSpec
 from forcevision.runner.report import event_lines
-from forcevision.config.keys import CompositionError
 from tests.conftest import fuzz
 
 

@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[2] / "forcevision"
 #: the layers, top first: a module may import its own layer and the ones below it, never one above
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("cli", "docsite"),
-    ("runner",),
+    ("runner", "benchmarks"),
     ("lit", "evaluation", "inference"),
     ("models", "data", "synth"),
     ("registry", "config", "utils", "user_plugins"),

@@ -19,7 +19,7 @@ from forcevision.cli.ingest import ingest
 from forcevision.cli.ingest import main as ingest_main
 from forcevision.cli.ply import frame_list
 from forcevision.cli.ply import main as ply_main
-from forcevision.config.keys import recording_summaries
+from forcevision.runner.composition import recording_summaries
 
 N_FRAMES, FPS, SIZE = 20, 25.0, (32, 24)  # video: 20 frames at 25 fps → every 40 ms, 0..760 ms
 CSV_RATE, CSV_ROWS, CSV_OFFSET_MS = 100.0, 60, 3  # force: 100 Hz from 3 ms → 3..593 ms

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from forcevision.runner import pipeline
+from forcevision.runner import assemble, pipeline
 from forcevision.lit.datamodule import ForceDataModule
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -17,25 +17,25 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @pytest.mark.parametrize(("value", "expected"), [(True, 32), (False, 0), (None, 0), (0, 0), (1, 32), (3, 96)])
 def test_quick_check_targets_follow_lightnings_meaning(value, expected):
-    assert pipeline.quick_check_targets(value, 32) == expected
+    assert assemble.quick_check_targets(value, 32) == expected
 
 
 @pytest.mark.parametrize("value", [-1, "yes", 1.5])
 def test_quick_check_targets_refuse_what_lightning_refuses(value):
     with pytest.raises(ValueError, match="trainer.fast_dev_run"):
-        pipeline.quick_check_targets(value, 32)
+        assemble.quick_check_targets(value, 32)
 
 
 def test_quick_check_data_keeps_one_synthetic_recording_for_per_recording_splits():
     data = {"root": None, "split": {"method": "blocked"}, "synthetic": {"n_recordings": 6, "frames": 400}}
-    assert pipeline.quick_check_data(data)["synthetic"] == {"n_recordings": 1, "frames": 400}
+    assert assemble.quick_check_data(data)["synthetic"] == {"n_recordings": 1, "frames": 400}
     assert data["synthetic"]["n_recordings"] == 6  # the caller's config is not mutated
     for kept in (
         {"root": None, "split": {"method": "by_recording"}, "synthetic": {"n_recordings": 6}},
         {"root": "/some/recording", "split": {"method": "blocked"}},
         {"root": None, "split": "all", "synthetic": {"n_recordings": 6}},
     ):
-        assert pipeline.quick_check_data(kept) == kept
+        assert assemble.quick_check_data(kept) == kept
 
 
 def test_first_recording_does_not_depend_on_how_many_follow():
@@ -70,14 +70,14 @@ def test_keep_first_targets_cuts_every_split_to_its_first_frames(tmp_path):
 def test_fast_dev_run_encodes_only_the_frames_its_batches_read(compose, monkeypatch):
     """rpctcn composition at small sizes: frames encoded ≤ 3 splits × (batch + window − 1), one recording."""
     seen = {}
-    real = pipeline.extract_features
+    real = assemble.extract_features
 
     def counting(estimator, recordings, frames, *args, **kwargs):
         seen["recordings"] = len(recordings)
         seen["frames"] = sum(len(v) for v in frames.values())
         return real(estimator, recordings, frames, *args, **kwargs)
 
-    monkeypatch.setattr(pipeline, "extract_features", counting)
+    monkeypatch.setattr(assemble, "extract_features", counting)
     cfg = compose(
         [
             "experiment=rpctcn_liver",

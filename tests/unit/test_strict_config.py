@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from forcevision.config.keys import CompositionError, ConfigKeyError, check_overrides
+from forcevision.config.errors import CompositionError, ConfigKeyError
+from forcevision.config.overrides import check_overrides
 from tests.conftest import tiny_recording
 
 
@@ -125,7 +126,7 @@ def test_yaml_typo_fails_before_any_data(body, message, tmp_path, compose, no_da
 
 
 def test_optional_keys_and_added_components_are_accepted(compose, monkeypatch):
-    from forcevision.config.keys import check_composition
+    from forcevision.runner.composition import check_composition
 
     check_composition(compose(["experiment=rpctcn_liver", "+data.margin=7", "+optim.momentum=0.8"]))
     check_composition(compose(["experiment=rpctcn_liver", "+trainer.gradient_clip_val=1.0"]))
@@ -192,7 +193,7 @@ def test_window_longer_than_a_split_block(compose, no_data):
     assert "too few for data.split.method=blocked (gap 14 between blocks)" in text
     assert "a smaller data.split.gap" in text
     # the same recordings split for a single-frame head
-    from forcevision.config.keys import check_composition
+    from forcevision.runner.composition import check_composition
 
     check_composition(
         compose(

@@ -77,7 +77,8 @@ def test_optuna_search_is_a_seeded_tpe_minimisation_over_real_head_and_optimiser
     from hydra.utils import instantiate
 
     from forcevision.registry import TEMPORAL_HEADS
-    from forcevision.config.keys import check_keys, check_overrides
+    from forcevision.config.keys import check_keys
+    from forcevision.config.overrides import check_overrides
 
     cmd = ["experiment=contact_tcn_liver", "hparams_search=optuna"]
     check_overrides("train", ["-m", *cmd, "hydra.sweeper.n_trials=2"])  # the strict command-line check passes
@@ -196,7 +197,7 @@ def test_two_trial_optuna_sweep_selects_the_smallest_validation_metric(optuna_sw
     assert table.count("| contact_tcn [") == 2 and "| baseline: median" in table
 
     # the best parameters paste onto a plain run's command line (docs/sweeps.md: re-run, then read its test row)
-    from forcevision.config.keys import check_overrides
+    from forcevision.config.overrides import check_overrides
 
     rerun = ["experiment=contact_tcn_liver", *(f"{k}={v}" for k, v in results.best_params.items())]
     check_overrides("train", rerun)
@@ -207,7 +208,7 @@ def test_two_trial_optuna_sweep_selects_the_smallest_validation_metric(optuna_sw
 def test_slurm_launcher_composes_with_forcevision_defaults(submitit_launcher):
     from hydra.errors import ConfigCompositionException
 
-    from forcevision.config.keys import check_overrides
+    from forcevision.config.overrides import check_overrides
 
     check_overrides("train", ["-m", "hydra/launcher=slurm", "hydra.launcher.partition=gpu", "seed=0,1"])
     ours = _compose(["experiment=rpctcn_liver", "hydra/launcher=slurm", "hydra.launcher.partition=gpu"])
