@@ -1,4 +1,5 @@
-# Evaluate a checkpoint on any data: python -m forcevision eval ckpt_path=<file> data=<name> data.root=<dir>
+# usage: python -m forcevision eval ckpt_path=FILE [data=NAME] [data.root=DIR] [data.split=all] [key=value …]
+# Evaluate a checkpoint on any data: it needs nothing but the checkpoint and the recordings.
 # data.split=all evaluates every window of the given recordings (else the data config's val and test).
 defaults:
   - _self_
@@ -20,3 +21,7 @@ metrics:
   angle_above_n: 10.0  # a 3-axis checkpoint (model.target=xyz): the angle error is scored above this |F| (N)
 # progress bars are drawn on a terminal only; quiet: true (or FORCEVISION_QUIET=1) turns them off, the summary stays
 quiet: false
+
+hydra:
+  help:
+    template: ${forcevision.help:eval}

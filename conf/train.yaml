@@ -1,5 +1,7 @@
-# forcevision training entry point: `python -m forcevision experiment=<name> [overrides]`.
-# Groups compose the run; experiments are small `_global_` diffs over these defaults.
+# usage: python -m forcevision [experiment=NAME] [group=option …] [key=value …]
+#    or: python -m forcevision -m experiment=NAME seed=0,1,2      (a Hydra multirun: a sweep)
+# Train and evaluate one composition: the groups compose the run, an experiment is a named study (a small
+# `_global_` diff over these defaults); the specimen is chosen with data=.
 defaults:
   - _self_
   - data: synthetic_liver
@@ -61,8 +63,8 @@ finetune:            # staged step (a): fine-tune encoders on per-frame force re
 
 extract:             # staged feature extraction
   batch_size: 8
-  precision: "32"   # 32 | bf16 (autocast). bf16 resolves ~0.4 % and quantises random PointNet features
-                     # (their across-frame spread is ~0.2 %), so it is an opt-in for pretrained image encoders;
+  precision: "32"   # 32 | bf16 (autocast). bf16 keeps about 3 significant digits, coarser than the frame-to-frame
+                     # change of random PointNet features, so it is an opt-in for pretrained image encoders;
                      # the checkpoint records it and forcevision.cli.eval / inference reuse it
   device: auto       # auto | cpu | cuda
   num_workers: 0
@@ -88,24 +90,19 @@ intervals:           # split-conformal prediction intervals, calibrated on the v
   coverage: 0.9      # nominal share of frames inside; null → none. Wraps any head: ŷ ± q, or scaled by its σ
                      # (uncertainty=gaussian), or around its quantiles (uncertainty=quantile)
   scale: mondrian    # a point head's interval: mondrian (ŷ ± q_bin: one threshold per bin of |ŷ|, so the
-                     # frames in contact get their own; the default since 2026-12-24: over 8 runs of the main
-                     # job on six draws and 3 of calibration_liver it kept the marginal coverage of magnitude
-                     # (0.835 against 0.841, 0.905 against 0.899) and covered the test frames at or above
-                     # 20 N 0.74 and 0.91 of the time against 0.58 and 0.75, docs/results.md) | magnitude
-                     # (ŷ ± q (1 + |ŷ| / s0), s0 = the training forces' std: errors grow with the force)
-                     # | none (ŷ ± q)
+                     # frames in contact get a threshold of their own, not one shared with the frames at rest)
+                     # | magnitude (ŷ ± q (1 + |ŷ| / s0), s0 = the training forces' std: errors grow with the
+                     # force) | none (ŷ ± q)
   bins: null         # mondrian: |ŷ| bin edges (N); null → one edge, the rest / contact split of the
                      # training forces (Otsu on log(1 + |F|), forcevision/intervals.py: otsu_edge)
   calibrate_on: val  # val: the val split. Where val also picks the checkpoint and stops training (the
                      # default callbacks), its residuals are the smallest of the epochs' and the intervals a
                      # little optimistic; experiment=calibration_liver selects nothing on val instead
                      # | calib: the calib split that data.split.calibration holds out of the end of every val
-                     # block, frames no selection saw (not the default: half a val block holds too few presses
-                     # on the synthetic liver, docs/results.md) | crossfit: the calib split (else val) pooled
-                     # with the training split's out-of-fold residuals, from `folds` head-only models, each
-                     # trained without one contiguous block of every recording (staged runs only; folds + 1
-                     # head trainings; forcevision/crossfit.py). Not the default either: on the synthetic
-                     # liver (contact_tcn, 5 seeds) it covered 0.79 ± 0.05 of test, val 0.92 ± 0.04
+                     # block, frames no selection saw (fewer calibration frames than val) | crossfit: the calib
+                     # split (else val) pooled with the training split's out-of-fold residuals, from `folds`
+                     # head-only models, each trained without one contiguous block of every recording (staged
+                     # runs only; folds + 1 head trainings; forcevision/runner/crossfit.py)
   folds: 5           # crossfit: blocks per recording (>= 2)
 
 alarm:               # excess-force alarms evaluated as events (forcevision/alarms.py; metrics.json: alarm)
@@ -118,3 +115,7 @@ report:              # errors by condition (forcevision/breakdown.py; metrics.js
   conditions: [view, specimen, tool]   # recording meta keys to break down by (those whose value varies)
   contact_n: 2.0     # |F| below this is rest; above it a frame is loading (|F| rising) or unloading
   phase_frames: 2    # frames each side for the rising/falling test
+
+hydra:
+  help:
+    template: ${forcevision.help:train}

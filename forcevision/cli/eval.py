@@ -1,113 +1,30 @@
 """Evaluate a checkpoint on any data: ``python -m forcevision eval ckpt_path=<file> data=... [data.split=all]``.
 
-Needs nothing but the checkpoint (component configs, normalisation statistics, the training split's
-max |force|, point-cloud spec and weights are in it) and the data; writes metrics.json and
-predictions.csv like a training run. Percent-of-max and the per-bin edges use the checkpoint's training
-max, so the same checkpoint scores comparably on any data.
+Needs nothing but the checkpoint and the data; writes metrics.json and predictions.csv like a training
+run (:func:`forcevision.runner.evaluate_checkpoint.run`, re-exported here as ``run``).
 """
 
 from __future__ import annotations
 
-import sys
-import time
-from pathlib import Path
-from typing import Any
+from collections.abc import Sequence
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from forcevision.config.components import to_container
-from forcevision.data.features import canonical_precision
-from forcevision.lit.datamodule import ForceDataModule
-from forcevision.lit.module import ForceLitModule
-from forcevision.models.weights import weights_from_checkpoint
-from forcevision.utils.outputs import atomic_write_text, run_output_dir
-from forcevision.runner.pipeline import evaluate, evaluation_trainer, serve_features
-from forcevision.runner.report import baselines, write_figures, write_outputs
-from forcevision.utils.safety import safe_load
+from forcevision.config.app import run_app
+from forcevision.runner.assemble import CONFIG_ERRORS
+from forcevision.runner.evaluate_checkpoint import run
+
+__all__ = ["main", "run"]
 
 
-def load_checkpoint(path: str | Path) -> ForceLitModule:
-    """The Lightning module of a checkpoint, on the CPU, in eval mode; a clear error for a bad path.
-
-    Read with :func:`forcevision.utils.safety.safe_load` (``weights_only=True`` and an explicit allowlist): a
-    checkpoint holding anything else is refused with :class:`~forcevision.utils.safety.UnsafeCheckpointError`.
-    The model is rebuilt from the hyper-parameters (components by registry name) and the weights.
-    """
-    path = Path(path)
-    checkpoint = safe_load(path, map_location="cpu")
-    if not isinstance(checkpoint, dict) or not isinstance(checkpoint.get("hyper_parameters"), dict):
-        raise ValueError(f"ckpt_path: '{path}' is not a forcevision checkpoint (no hyper_parameters)")
-    with weights_from_checkpoint():  # no pretrained download or weights file: the state dict has them all
-        module = ForceLitModule(**checkpoint["hyper_parameters"])
-    module.load_state_dict(checkpoint["state_dict"])
-    module.on_load_checkpoint(
-        checkpoint
-    )  # what the checkpoint carries besides weights (e.g. the calibration)
-    return module.eval()
+def _task(cfg: DictConfig) -> None:
+    run(cfg)
 
 
-def run(cfg: DictConfig) -> dict[str, Any]:
-    """Evaluate ``cfg.ckpt_path`` on ``cfg.data``; return the metrics written to the run dir."""
-    from forcevision.utils.progress import quiet_mode
-
-    with quiet_mode(cfg.get("quiet")):  # quiet=true: no bars (CI logs); the summary is still printed
-        return _run(cfg)
-
-
-def _run(cfg: DictConfig) -> dict[str, Any]:
-    started = time.perf_counter()
-    module = load_checkpoint(cfg.ckpt_path)
-    est, targets, provenance = module.estimator, module.targets, module.provenance
-    max_abs_force = targets.max_abs_force  # the training split's, from the checkpoint
-    data_cfg = to_container(cfg.data)
-    data_cfg["points"] = dict(provenance["points"] or data_cfg.get("points") or {})  # as in training
-    dm = ForceDataModule(
-        data_cfg,
-        est.lookbehind,
-        est.lookahead,
-        est.input_keys,
-        max_abs_force=max_abs_force,
-        tangential=est.target == "xyz",
-    )
-    dm.setup()
-    precision = canonical_precision(cfg.extract.get("precision") or provenance["extract_precision"])
-    extract = {**to_container(cfg.extract), "precision": precision}
-    dm, _ = serve_features(est, dm, extract, cfg.paths.cache_dir, dm.eval_splits)
-    bin_width = float(cfg.metrics.bin_width or targets.bin_width)
-    angle_above_n = float(cfg.metrics.get("angle_above_n") or 10.0)
-    results, rows = evaluate(
-        evaluation_trainer(str(cfg.accelerator)), module, dm, max_abs_force, bin_width, angle_above_n
-    )
-    out_dir = run_output_dir(cfg)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
-    metrics: dict[str, Any] = dict(results)
-    metrics["baselines"] = baselines(
-        dm, max_abs_force, bin_width, train_median=targets.median, angle_above_n=angle_above_n
-    )
-    metrics["pretrained"] = dict(provenance["pretrained"] or {})
-    metrics["max_abs_force"] = max_abs_force
-    metrics["checkpoint"] = str(Path(cfg.ckpt_path).resolve())
-    metrics["extract_precision"] = precision
-    metrics["model"] = to_container(module.hparams.model)
-    metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
-    write_outputs(out_dir, metrics, rows, **write_figures(out_dir, metrics, rows))
-    return metrics
-
-
-def main() -> None:
-    """Console entry (Hydra, config ``conf/eval.yaml``); plugins are discovered before composition."""
-    import hydra
-
-    from forcevision.config.components import prepare_composition
-    from forcevision.utils.paths import config_dir
-
-    try:  # a mistyped key fails here (validation.ConfigKeyError), with its full name and suggestions
-        prepare_composition(sys.argv[1:], config_name="eval")
-    except ValueError as exc:
-        raise SystemExit(f"eval failed: {exc}") from None
-    hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="eval")(run)()
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry (conf/eval.yaml); plugins are discovered and become options before composition."""
+    return run_app("eval", _task, argv, (*CONFIG_ERRORS, FileNotFoundError), components=True)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

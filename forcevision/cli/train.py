@@ -1,16 +1,17 @@
 """Train and evaluate one composition: ``python -m forcevision experiment=rpctcn_liver [overrides]``.
 
-A thin Hydra entry: the pipeline (:mod:`forcevision.runner.pipeline`) assembles, fits, evaluates and reports.
-The value returned to Hydra (what a sweeper minimises) is ``optimized_metric``, a validation metric.
+A thin app over :func:`forcevision.runner.pipeline.run` (assemble, fit, evaluate, report). The value
+returned to Hydra (what a sweeper minimises) is ``optimized_metric``, a validation metric.
 """
 
 from __future__ import annotations
 
-import sys
+from collections.abc import Sequence
 from typing import Any
 
 from omegaconf import DictConfig
 
+from forcevision.config.app import run_app
 from forcevision.runner import pipeline
 
 __all__ = ["main", "run", "train_entry"]
@@ -23,27 +24,15 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 
 def train_entry(cfg: DictConfig) -> float | None:
     """Hydra task: run, then return the configured validation metric (never a test metric)."""
-    try:
-        metrics = run(cfg)
-    except pipeline.CONFIG_ERRORS as exc:  # the message names the key and the fix
-        print(f"train failed: {exc}", file=sys.stderr)
-        raise SystemExit(1) from None
+    metrics = run(cfg)
     return (metrics.get("optimized_metric") or {}).get("value")
 
 
-def main() -> None:
-    """Console entry: plugins (those named on the command line too) become config options, then Hydra."""
-    import hydra
-
-    from forcevision.config.components import prepare_composition
-    from forcevision.utils.paths import config_dir
-
-    try:  # a mistyped key fails here (validation.ConfigKeyError), with its full name and suggestions
-        prepare_composition(sys.argv[1:], config_name="train")
-    except ValueError as exc:
-        raise SystemExit(f"train failed: {exc}") from None
-    hydra.main(version_base="1.3", config_path=str(config_dir()), config_name="train")(train_entry)()
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry: plugins (those named on the command line too) become config options, then Hydra;
+    a config that cannot run is one line naming the key (exit 1)."""
+    return run_app("train", train_entry, argv, pipeline.CONFIG_ERRORS, components=True, sweep_value=True)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -24,6 +24,8 @@ __all__ = [
     "HELP_RESOLVER",
     "REPORTED_ERRORS",
     "drop_unset",
+    "group_options",
+    "groups_text",
     "header",
     "help_text",
     "logging_restored",
@@ -96,9 +98,42 @@ def options_text(name: str) -> str:
     return "\n".join(kept).strip("\n")
 
 
+#: a defaults-list entry that picks a group's option, e.g. ``- data: synthetic_liver``
+_GROUP_ENTRY = re.compile(r"^\s*-\s*(?:override\s+/)?([\w/]+)\s*:\s*([\w/.-]+|null)\s*(?:#.*)?$")
+
+
+def group_options(group: str) -> list[str]:
+    """The options of a config group: the YAML files under ``conf/<group>/`` (sub-folders as ``a/b``)."""
+    folder = config_dir() / group
+    return sorted(str(p.relative_to(folder).with_suffix("")) for p in folder.rglob("*.yaml"))
+
+
+def groups_text(name: str) -> str:
+    """The config groups the tool's defaults list composes, each with its default and its options."""
+    lines = []
+    for line in _config_text(name).splitlines():
+        match = _GROUP_ENTRY.match(line)
+        if not match or match.group(1) in ("hydra", "_self_") or "@" in line:
+            continue
+        group, default = match.groups()
+        options = group_options(group)
+        top = [o for o in options if "/" not in o]
+        nested = sorted({o.partition("/")[0] for o in options if "/" in o})
+        more = "".join(f"|{sub}/…" for sub in nested)  # sub-groups (model/encoder) or folders (explore/)
+        if options:
+            lines.append(f"{group}={'|'.join(top)}{more}  (default: {default})")
+    return "\n".join(lines)
+
+
 def help_text(name: str) -> str:
-    """``--help`` of a tool: its header, its options (with comments) and how overrides work."""
-    return f"{header(name)}\n\n== Options (key: default  # meaning) ==\n{options_text(name)}\n\n{_FOOTER}\n"
+    """``--help`` of a tool: its header, the groups it composes, its options (with comments) and how
+    overrides work."""
+    groups = groups_text(name)
+    groups = f"\n\n== Config groups (group=option) ==\n{groups}" if groups else ""
+    return (
+        f"{header(name)}{groups}\n\n== Options (key: default  # meaning) ==\n{options_text(name)}"
+        f"\n\n{_FOOTER}\n"
+    )
 
 
 def _help_template(name: str) -> str:
@@ -191,14 +226,21 @@ def _exit_code(exc: SystemExit) -> int:
 
 def run_app(
     name: str,
-    task: Callable[[DictConfig], int | None],
+    task: Callable[[DictConfig], Any],
     argv: Sequence[str] | None = None,
     errors: tuple[type[BaseException], ...] = REPORTED_ERRORS,
+    *,
+    components: bool = False,
+    sweep_value: bool = False,
 ) -> int:
     """Run ``task`` on ``conf/<name>.yaml`` composed with the overrides in ``argv`` (default: sys.argv).
 
     Returns the exit code: the task's (0 when it returns None), 1 when a required option is missing
     or the task raises one of ``errors`` (printed to stderr, naming the key), Hydra's own otherwise.
+    ``components``: the app composes the component groups (train, eval), so plugins are discovered and
+    every registered component becomes a config option first (:func:`prepare_composition`).
+    ``sweep_value``: the task returns the value a sweeper minimises (train), handed to Hydra, not an
+    exit code.
     """
     import hydra
     from hydra.errors import HydraException
@@ -208,26 +250,37 @@ def run_app(
     reported = (*errors, HydraException, OmegaConfBaseException)
     outcome = {"code": 0}
 
-    def job(cfg: DictConfig) -> None:
+    def job(cfg: DictConfig) -> Any:
         missing = _missing(cfg)
         if missing:
             keys = ", ".join(missing)
             given = " ".join(f"{k}=…" for k in missing)
             print(f"{name} failed: missing {keys} (required: give {given})\n{usage(name)}", file=sys.stderr)
             outcome["code"] = 1
-            return
+            return None
         try:
-            outcome["code"] = int(task(cfg) or 0)
+            value = task(cfg)
         except reported as exc:
             print(f"{name} failed: {exc}", file=sys.stderr)
             outcome["code"] = 1
+            return None
+        if sweep_value:
+            return value
+        outcome["code"] = int(value or 0)
+        return None
 
     from forcevision.config.errors import ConfigKeyError
     from forcevision.config.overrides import check_overrides
 
+    args = list(argv) if argv is not None else sys.argv[1:]
     try:  # a mistyped key: its full name and the closest valid ones (Hydra says only "not in struct")
-        check_overrides(name, list(argv) if argv is not None else sys.argv[1:])
-    except ConfigKeyError as exc:
+        if components:
+            from forcevision.config.components import prepare_composition
+
+            prepare_composition(args, config_name=name)
+        else:
+            check_overrides(name, args)
+    except (ConfigKeyError, ValueError) as exc:
         print(f"{name} failed: {exc}", file=sys.stderr)
         return 1
     app = hydra.main(version_base="1.3", config_path=str(config_dir()), config_name=name)(job)

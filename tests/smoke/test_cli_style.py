@@ -38,7 +38,7 @@ OPTIONS = {
     "predict": ["ckpt_path: ???", "source: ???", "out:", "threshold_n:"],
     "stream": ["ckpt_path: ???", "source: ???", "lookahead:", "realtime:"],
     "export": ["ckpt_path: ???", "format: onnx", "out:", "opset:"],
-    "bench": ["source:", "frames:", "quick: false", "out: bench.json", "docs: null"],
+    "bench": ["source:", "frames:", "quick: false", "out: null", "docs: null"],
 }
 
 
@@ -52,9 +52,9 @@ def cli(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 @pytest.mark.parametrize("tool", sorted(OPTIONS))
 def test_help_lists_the_tools_own_options(tool: str, tmp_path: Path) -> None:
-    proc = cli(f"forcevision.{tool}", "--help", cwd=tmp_path)
+    proc = cli("forcevision", tool, "--help", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.startswith(f"usage: python -m forcevision.{tool} ")
+    assert proc.stdout.startswith(f"usage: python -m forcevision {tool} ")
     missing = [o for o in OPTIONS[tool] if o not in proc.stdout]
     assert not missing, proc.stdout
     assert "hydra.run.dir=DIR" in proc.stdout and "model/encoder" not in proc.stdout  # not train's groups
@@ -75,15 +75,19 @@ def in_process(main: Callable[[], object], prog: str, args: list[str], monkeypat
 @pytest.mark.parametrize(
     ("module", "options"),
     [
-        ("forcevision.cli.train", ["train_mode:", "seed:", "loss:", "model/temporal:", "experiment:"]),
-        ("forcevision.cli.eval", ["ckpt_path: ???", "accelerator:", "extract:", "bin_width:"]),
+        ("forcevision.cli.train", ["train_mode:", "seed:", "loss:", "model=", "|temporal/…", "experiment="]),
+        ("forcevision.cli.eval", ["ckpt_path: ???", "accelerator:", "extract:", "bin_width:", "data="]),
     ],
 )
 def test_train_and_eval_help_and_hydra_keys(module: str, options: list[str], tmp_path, monkeypatch, capsys):
+    """train and eval print the same commented help as the other apps (usage, groups, options), not
+    Hydra's stock page ("train is powered by Hydra" and a bare list of options)."""
     main = importlib.import_module(module).main
     assert in_process(main, module, ["--help"], monkeypatch) == 0
     out = capsys.readouterr().out
     assert not [o for o in options if o not in out], out
+    assert out.startswith("usage: python -m forcevision") and "is powered by Hydra" not in out
+    assert "== Config groups (group=option) ==" in out and "hydra.run.dir=DIR" in out
     run_dir = tmp_path / "run"
     assert in_process(main, module, ["--cfg", "hydra", f"hydra.run.dir={run_dir}"], monkeypatch) == 0
     assert f"dir: {run_dir}" in capsys.readouterr().out
