@@ -15,6 +15,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 
+from forcevision.config.help import register_help_resolver
 from forcevision.registry import REGISTRIES
 
 
@@ -40,7 +41,10 @@ def _drop_stored(cs: ConfigStore, group: str, name: str) -> None:
 
 
 def register_component_configs() -> int:
-    """Store a config node for every registered component; returns how many were stored."""
+    """Store a config node for every registered component; returns how many were stored. (The help
+    resolver that the primary configs' ``hydra.help.template`` names is registered too, so any composition
+    with the Hydra node resolves.)"""
+    register_help_resolver()
     cs = ConfigStore.instance()
     sources = _file_sources()
     count = 0
@@ -83,14 +87,22 @@ def prepare_composition(overrides: Sequence[str], config_name: str | None = None
     """Discover components (plugin folders on the command line included) and expose them as config
     options: what every Hydra entry point runs once, before Hydra composes. Returns the extra folders.
 
-    With ``config_name`` (the entry's primary config) the command line is checked too: a key the composed
-    config lacks raises :class:`forcevision.config.keys.ConfigKeyError` with its full key and suggestions.
+    The command line's group options are checked first (:mod:`forcevision.config.options`): a removed
+    experiment raises :class:`forcevision.config.renamed.RemovedExperimentError` with the command that
+    replaces it, an option its group lacks an ``UnknownOptionError`` with the closest ones (both are
+    ``ConfigKeyError``s). With ``config_name`` (the entry's primary config: ``train``, ``eval``, ``ablation``,
+    whose ``sweep=`` names an experiment) the keys are checked too: a key the composed config lacks raises
+    :class:`forcevision.config.errors.ConfigKeyError` with its full key and suggestions.
     """
     from forcevision.registry import discovery
 
     dirs = plugin_dirs_from_overrides(overrides)
     discovery.discover(plugin_dirs=dirs)
     register_component_configs()
+    # a removed experiment names its replacement; a mistyped group option (model=rpctcnn) the closest ones
+    from forcevision.config.options import check_group_options
+
+    check_group_options(overrides, config_name)
     if config_name is not None:
         from forcevision.config.overrides import check_overrides
 
