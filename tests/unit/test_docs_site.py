@@ -72,7 +72,7 @@ def test_site_builds_strict_with_generated_reference(tmp_path):
 def test_every_docs_page_is_in_the_nav_and_generated_pages_are_not_committed():
     config = yaml.safe_load((ROOT / "mkdocs.yml").read_text())
     nav = set(_nav_pages(config["nav"]))
-    on_disk = {p.name for p in (ROOT / "docs").glob("*.md")}
+    on_disk = {p.relative_to(ROOT / "docs").as_posix() for p in (ROOT / "docs").rglob("*.md")}
     from forcevision.docsite.reference import PAGES
 
     assert on_disk | set(PAGES) == nav
