@@ -16,7 +16,7 @@ import json
 
 import torch
 
-from forcevision.cli.bench import _median_ms
+from forcevision.benchmarks.machine import machine_record, median_ms
 from forcevision.models.estimator import ForceEstimator
 
 #: the heads measured: (encoders, fusion, temporal head) of the composition
@@ -43,7 +43,7 @@ def _cost(members: int, repeats: int, head: str = "change_dh_attention") -> dict
     heads = [p for pair in est.member_pairs() for part in pair for p in part.parameters()]
     est.eval()
     with torch.inference_mode():
-        stream_ms = _median_ms(lambda: est.head(window), repeats)
+        stream_ms = median_ms(lambda: est.head(window), repeats)
     est.train()
 
     def step() -> None:
@@ -51,7 +51,7 @@ def _cost(members: int, repeats: int, head: str = "change_dh_attention") -> dict
         for p in heads:
             p.grad = None
 
-    return {"stream_head_ms": stream_ms, "train_step_ms": _median_ms(step, max(5, repeats // 5))}
+    return {"stream_head_ms": stream_ms, "train_step_ms": median_ms(step, max(5, repeats // 5))}
 
 
 def ensemble_head_cost(
@@ -67,7 +67,7 @@ def ensemble_head_cost(
 
 
 def main() -> None:
-    """Command line: print :func:`ensemble_head_cost` as JSON."""
+    """Command line: print :func:`ensemble_head_cost` and the machine as JSON."""
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -78,7 +78,8 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
     result = {head: ensemble_head_cost(repeats=args.repeats, head=head) for head in args.heads}
-    print(json.dumps({"threads": torch.get_num_threads(), "members": result}, indent=2))
+    out = {"threads": torch.get_num_threads(), "machine": machine_record(), "members": result}
+    print(json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":

@@ -9,8 +9,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import statistics
-import time
 import warnings
 
 import numpy as np
@@ -19,28 +17,16 @@ import torch
 os.environ.setdefault("FORCEVISION_OFFLINE", "1")
 warnings.filterwarnings("ignore")
 
+from forcevision.benchmarks.inputs import RPCTCN  # noqa: E402
+from forcevision.benchmarks.machine import machine_line, median_ms  # noqa: E402
 from forcevision.data.frames import PointCloudSpec, frame_inputs  # noqa: E402
 from forcevision.data.windows import WindowSpec  # noqa: E402
 from forcevision.models.estimator import ForceEstimator  # noqa: E402
 from forcevision.synth.generate import generate_recordings  # noqa: E402
 
-RPCTCN = {
-    "encoders": {"rgb": {"name": "vgg16"}, "points": {"name": "pointnet"}},
-    "fusion": {"name": "concat"},
-    "temporal": {"name": "tcn"},
-}
-
-
-def _timed(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
 
 def main() -> None:
+    """Time the encoders staged (each frame once) in fp32 and bf16, and per window in bf16; print the table."""
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--windows", type=int, default=32, help="consecutive target windows to encode")
     parser.add_argument("--repeats", type=int, default=3)
@@ -64,11 +50,14 @@ def main() -> None:
 
     per_window = np.concatenate([np.arange(t - 7, t + 8) for t in targets])  # every frame 15×
     encode(frames[:8], "32")  # warm-up
-    results = {}
+    results = {}  # median seconds of each (mode, precision)
     for precision in ("32", "bf16"):
-        results[("staged", precision)] = _timed(lambda p=precision: encode(frames, p), args.repeats)
-    results[("per_window", "bf16")] = _timed(lambda: encode(per_window, "bf16"), max(1, args.repeats - 2))
+        ms = median_ms(lambda p=precision: encode(frames, p), args.repeats, warmup=0)
+        results[("staged", precision)] = ms / 1e3
+    ms = median_ms(lambda: encode(per_window, "bf16"), max(1, args.repeats - 2), warmup=0)
+    results[("per_window", "bf16")] = ms / 1e3
 
+    print(machine_line())
     print(
         f"RPC-TCN encoders (VGG16 + PointNet), {args.windows} windows, {len(frames)} distinct frames, "
         f"torch threads {torch.get_num_threads()}"

@@ -15,7 +15,6 @@ import os
 import statistics
 import subprocess
 import sys
-import time
 
 CASES = {
     # name: (encoder config, modality shape per frame, batch size)
@@ -34,8 +33,8 @@ def child(case: str, keep: bool, steps: int, threads: int) -> dict:
     os.environ["FORCEVISION_OFFLINE"] = "1"
     import torch
 
-    from forcevision.registry import discovery
-    from forcevision.registry import ENCODERS
+    from forcevision.benchmarks.machine import elapsed_s, machine_record
+    from forcevision.registry import ENCODERS, discovery
     from forcevision.utils.runtime import keep_freed_memory, page_faults
 
     torch.set_num_threads(threads)
@@ -56,24 +55,22 @@ def child(case: str, keep: bool, steps: int, threads: int) -> dict:
             x[:, 1] = 1.0
     y = torch.randn(batch)
 
-    enc.eval()
-    fwd = []
-    with torch.no_grad():
-        for i in range(steps + 1):
-            t = time.perf_counter()
-            enc(x)
-            if i:
-                fwd.append(time.perf_counter() - t)
-    enc.train()
-    step, faults = [], []
-    for i in range(steps + 1):
-        f0, t = page_faults(), time.perf_counter()
+    def train_step() -> None:
         loss = torch.nn.functional.mse_loss(head(enc(x)).squeeze(-1), y)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
+
+    enc.eval()
+    with torch.no_grad():
+        fwd = [elapsed_s(lambda: enc(x)) for _ in range(steps + 1)][1:]  # the first call warms up
+    enc.train()
+    step, faults = [], []
+    for i in range(steps + 1):
+        f0 = page_faults()
+        seconds = elapsed_s(train_step)
         if i:
-            step.append(time.perf_counter() - t)
+            step.append(seconds)
             faults.append(page_faults() - f0)
     return {
         "case": case,
@@ -82,6 +79,7 @@ def child(case: str, keep: bool, steps: int, threads: int) -> dict:
         "forward_fps": batch / statistics.median(fwd),
         "step_fps": batch / statistics.median(step),
         "faults_per_step": statistics.median(faults),
+        "machine": machine_record(),
     }
 
 
@@ -116,6 +114,9 @@ def main() -> None:
                 env={**os.environ, "FORCEVISION_KEEP_FREED_MEMORY": "1"},
             )
             rows[(case, keep)] = json.loads(out.stdout.strip().splitlines()[-1])
+    from forcevision.benchmarks.machine import machine_line
+
+    print(machine_line(next(iter(rows.values()))["machine"]))
     print(
         f"{'encoder':28s} {'allocator':9s} {'batch':>5s} {'forward f/s':>12s} {'step f/s':>9s} {'faults/step':>12s}"
     )

@@ -5,7 +5,8 @@ windows) of a store (the shared Gao sample ingested, else a generated recording)
 feature cache (rgb 4096-d + points 512-d per frame, as staged training serves them); (c) windows/s of the
 staged step (ForceLitModule with the RPC-TCN head on cached features: forward + backward + Adam step).
 Exits 1 if (b)/(c) < 5:
-    python bench/loader.py [--batch 32] [--repeats 5] [--batches 8]
+    python bench/loader.py [--batch 32] [--repeats 5] [--batches 8] [--source DIR]
+The sample's folder is ``conf/bench.yaml``'s ``source`` unless ``--source`` names another.
 """
 
 from __future__ import annotations
@@ -27,17 +28,13 @@ from torch.utils.data import DataLoader
 os.environ.setdefault("FORCEVISION_OFFLINE", "1")
 warnings.filterwarnings("ignore")
 
+from forcevision.benchmarks.inputs import RPCTCN, default_source, resolve_source  # noqa: E402
+from forcevision.benchmarks.machine import elapsed_s, machine_line, median_of  # noqa: E402
 from forcevision.data.datasets import WindowDataset, collate_windows  # noqa: E402
 from forcevision.data.frames import PointCloudSpec  # noqa: E402
 from forcevision.data.recording import Intrinsics, Recording  # noqa: E402
 from forcevision.data.windows import WindowSpec  # noqa: E402
 
-SHARED_SAMPLE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "gao2018-liver-1-1"
-RPCTCN = {
-    "encoders": {"rgb": {"name": "vgg16"}, "points": {"name": "pointnet"}},
-    "fusion": {"name": "concat"},
-    "temporal": {"name": "tcn"},
-}
 FEATURE_DIMS = {"rgb": 4096, "points": 512}
 LOOK = 7  # the paper's centred 15-frame window
 
@@ -56,15 +53,17 @@ def generated_recording(n: int = 300, seed: int = 0) -> Recording:
     )
 
 
-def sample_store(tmp: Path) -> tuple[Recording, str]:
-    """The shared Gao sample ingested to a store (memory-mapped), else a generated store; and a label."""
+def sample_store(tmp: Path, source: str | Path | None = None) -> tuple[Recording, str]:
+    """The ``source`` recording (gao2018 layout) ingested to a store (memory-mapped), else a generated store;
+    and a label. ``source`` None: ``conf/bench.yaml``'s (the shared Gao sample)."""
     from forcevision.data.store import open_store, write_store
 
-    if SHARED_SAMPLE.is_dir():
-        from forcevision.cli.ingest import ingest
+    sample = resolve_source(source if source is not None else default_source())
+    if sample is not None:
+        from forcevision.data.ingest import ingest
 
-        out, _ = ingest("gao2018", SHARED_SAMPLE.resolve(), tmp / "store", show=False)
-        return open_store(out), f"shared gao2018-liver-1-1 store ({len(open_store(out))} frames)"
+        out, _ = ingest("gao2018", sample.resolve(), tmp / "store", show=False)
+        return open_store(out), f"{sample.name} store ({len(open_store(out))} frames)"
     rec = generated_recording()
     return open_store(write_store(rec, tmp / "store")), f"generated store ({len(rec)} frames)"
 
@@ -77,15 +76,16 @@ def cached_features(n: int, dims: dict[str, int] = FEATURE_DIMS, seed: int = 0) 
 
 def _windows_per_s(loader: DataLoader, batches: int, repeats: int) -> float:
     """Median windows/s over ``repeats`` passes of the first ``batches`` batches of ``loader``."""
-    rates = []
-    for _ in range(repeats):
+
+    def one_pass() -> float:
         n, start = 0, time.perf_counter()
         for i, batch in enumerate(loader):
             n += len(batch["force"])
             if i + 1 >= batches:
                 break
-        rates.append(n / (time.perf_counter() - start))
-    return statistics.median(rates)
+        return n / (time.perf_counter() - start)
+
+    return median_of(one_pass, repeats)
 
 
 def raw_rate(rec: Recording, batch: int, batches: int, repeats: int) -> float:
@@ -127,16 +127,19 @@ def head_step(model: dict | None = None) -> tuple[Callable[[dict], None], torch.
 
 
 def _step_pass(step: Callable[[dict], None], batches: Sequence[dict]) -> float:
-    start = time.perf_counter()
-    for b in batches:
-        step(b)
-    return sum(len(b["force"]) for b in batches) / (time.perf_counter() - start)
+    """Windows/s of one pass of ``step`` over ``batches``."""
+
+    def every_batch() -> None:
+        for b in batches:
+            step(b)
+
+    return sum(len(b["force"]) for b in batches) / elapsed_s(every_batch)
 
 
 def step_rate(step: Callable[[dict], None], batches: Sequence[dict], repeats: int) -> float:
     """(c) windows/s the step consumes on pre-collated batches (median of ``repeats`` passes, one warm-up)."""
     step(batches[0])
-    return statistics.median(_step_pass(step, batches) for _ in range(repeats))
+    return median_of(lambda: _step_pass(step, batches), repeats)
 
 
 def datamodule_loader(ds: WindowDataset, batch: int) -> DataLoader:
@@ -176,15 +179,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--batch", type=int, default=32)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--batches", type=int, default=8, help="batches per timed pass")
+    parser.add_argument(
+        "--source", default=None, help="a gao2018 recording folder (default: bench.yaml's source)"
+    )
     args = parser.parse_args(argv)
 
     with tempfile.TemporaryDirectory(prefix="fv-bench-loader-") as tmp:
-        rec, label = sample_store(Path(tmp))
+        rec, label = sample_store(Path(tmp), args.source)
         a = raw_rate(rec, args.batch, max(2, args.batches // 2), args.repeats)
         ds = cache_dataset(rec, cached_features(len(rec)))
         step, _ = head_step()
         rates = cache_vs_step(ds, step, args.batch, args.batches, args.repeats)
     b, b_np, c = rates["default"], rates["numpy"], rates["step"]
+    print(machine_line())
     print(
         f"data: {label}; batch {args.batch}; torch threads {torch.get_num_threads()}; "
         f"medians of {args.repeats} passes of {args.batches} batches ((b), (c) interleaved)\n"

@@ -6,10 +6,11 @@ Run single-threaded: ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python bench/syn
 from __future__ import annotations
 
 import argparse
-import time
+from functools import partial
 
 import cv2
 
+from forcevision.benchmarks.machine import elapsed_s, machine_line
 from forcevision.synth.generate import generate_recordings
 
 
@@ -21,13 +22,13 @@ def main() -> None:
     args = ap.parse_args()
     cv2.setNumThreads(1)
     generate_recordings(n_recordings=1, frames=8)  # warm up imports and caches
+    print(machine_line())
     for preset in ("liver", "phantom"):
         for n_tools in (1, 2):
-            best = float("inf")
-            for rep in range(args.repeat):
-                start = time.perf_counter()
-                generate_recordings(preset, n_recordings=1, frames=args.frames, seed=rep, n_tools=n_tools)
-                best = min(best, time.perf_counter() - start)
+            generate = partial(
+                generate_recordings, preset, n_recordings=1, frames=args.frames, n_tools=n_tools
+            )
+            best = min(elapsed_s(partial(generate, seed=rep)) for rep in range(args.repeat))
             print(
                 f"{preset:8s} n_tools={n_tools}: {args.frames / best:6.0f} frames/s (224x224 RGB + 151x151 depth)"
             )

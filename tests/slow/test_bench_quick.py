@@ -34,6 +34,8 @@ def test_quick_bench_writes_every_key(tmp_path):
     result = json.loads(out.read_text())
     for key in KEYS:
         assert isinstance(result[key], float) and result[key] > 0, key
+    machine = result["machine"]  # the CPU a number came from is recorded beside it
+    assert machine["cpu"] and machine["cpu_capability"] and machine["threads"] >= 1 and machine["torch"]
     assert result["sequence_head_max_abs_diff"] <= 1e-5 and result["onnx_max_abs_diff"] <= 1e-4
     lite = result["streams"]["lite_pointnet_causal"]["configs"]
     piped = [run for run in lite.values() if run.get("pipeline")]

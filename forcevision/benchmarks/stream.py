@@ -1,0 +1,276 @@
+"""All-in streaming rates: decode, preprocessing, points, encoders and head, per frame, sequential and pipelined.
+
+Each composition's configurations (:data:`STREAM_CONFIGS`, :data:`PIPELINE_CONFIGS`) are timed side by side
+in one run. Throughput is 1000 / the median interval between outputs, latency a frame's arrival to its force;
+each configuration's forces are compared with the composition's first (fp32) configuration's.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from forcevision.benchmarks.inputs import decode, untrained_module
+from forcevision.benchmarks.onnx_agreement import export_untrained
+
+__all__ = [
+    "PIPELINE_CONFIGS",
+    "STREAM_CONFIGS",
+    "difference_to",
+    "stream_comparison",
+    "stream_rate",
+    "stream_timing",
+]
+
+
+def stream_timing(
+    arrived: Sequence[float], done: Sequence[float], compute_ms: Sequence[float]
+) -> dict[str, float]:
+    """Rates of a stream's outputs (oldest first): ``arrived`` and ``done`` are when each output's
+    completing frame was handed in and its force came out (``time.perf_counter()`` s).
+
+    Throughput ``fps_p50`` / ``fps_p99`` is 1000 / the median (99th percentile) interval in ms between
+    successive outputs; latency is ``done − arrived`` (``latency_fps_*`` its inverse, what a stream
+    that waits for each force before the next frame would give); ``compute_ms_*`` the compute alone.
+    """
+    intervals = np.diff(np.asarray(done, dtype=np.float64)) * 1e3
+    latency = (np.asarray(done, dtype=np.float64) - np.asarray(arrived, dtype=np.float64)) * 1e3
+    if len(intervals) < 1:
+        raise ValueError(f"stream timing: needs at least 2 timed outputs, got {len(done)}")
+    p50, p99 = (float(np.percentile(intervals, q)) for q in (50, 99))
+    lat50, lat99 = (float(np.percentile(latency, q)) for q in (50, 99))
+    return {
+        "fps_p50": 1e3 / p50,
+        "fps_p99": 1e3 / p99,
+        "interval_ms_p50": p50,
+        "interval_ms_p99": p99,
+        "latency_ms_p50": lat50,
+        "latency_ms_p99": lat99,
+        "latency_fps_p50": 1e3 / lat50,
+        "latency_fps_p99": 1e3 / lat99,
+        "compute_ms_p50": float(np.percentile(compute_ms, 50)),
+        "compute_ms_p99": float(np.percentile(compute_ms, 99)),
+        # the per-frame time as earlier benches reported it: the latency
+        "ms_p50": lat50,
+        "ms_p99": lat99,
+    }
+
+
+def stream_rate(
+    model: Mapping[str, Any],
+    frames: Sequence[Mapping[str, str]],
+    recording: Any,
+    precision: str | Mapping[str, str] = "32",
+    channels_last: bool = False,
+    warmup: int = 20,
+    device: str = "cpu",
+    onnx_slots: Sequence[str] = (),
+    pipeline: Mapping[str, Any] | None = None,
+    ort_threads: int | None = None,
+    rest_depth: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """All-in streaming rate: for every frame, decode its PNGs and ``push`` it (points, encoders, head).
+
+    ``onnx_slots`` (encoder slots and/or ``head``) run in onnxruntime (fp32, from an export of the same
+    module, ``ort_threads`` intra-op threads per session; None: torch's count), the rest in torch at
+    ``precision``. ``pipeline`` (``PipelinedStream`` keywords: ``early_slots``, ``prepare_threads``,
+    ``model_threads``, ``in_flight``) pipelines the stream, decode included, frames pushed as fast as
+    it takes them; None: the sequential ``StreamingPredictor``, decode then push, one after the other.
+    Returns :func:`stream_timing` over the outputs of frames from ``warmup`` on, the wait (lookahead
+    frames) and the forces (to compare configurations). On a GPU each push ends in a host copy of the
+    force, so the time includes the synchronisation. ``rest_depth``: for compositions that read one.
+    """
+    from forcevision.inference.backends import TorchBackend, onnx_where_asked
+    from forcevision.inference.stream import StreamingPredictor
+    from forcevision.inference.stream_pipeline import PipelinedStream
+
+    module = untrained_module(model).to(device)
+    backend: Any = TorchBackend(module, precision=precision, channels_last=channels_last)
+    arrived: list[float] = []
+    done: list[float] = []
+    compute: list[float] = []
+    forces: list[float] = []
+    with tempfile.TemporaryDirectory(prefix="forcevision-bench-stream-") as tmp:
+        if onnx_slots:
+            from forcevision.inference.onnx_backend import OnnxBackend
+
+            export = export_untrained(untrained_module(model), Path(tmp), depth_hw=recording.depth.shape[1:])
+            backend = onnx_where_asked(backend, OnnxBackend(export, threads=ort_threads), onnx_slots)
+        lookahead = int(backend.lookahead)
+        if pipeline is None:
+            predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics, rest_depth=rest_depth)
+            for i, frame in enumerate(frames):
+                start = time.perf_counter()
+                out = predictor.push(decode(frame))
+                end = time.perf_counter()
+                if out is not None:
+                    forces.append(out.force)
+                    if i >= warmup:
+                        arrived.append(start)
+                        done.append(end)
+                        compute.append((end - start) * 1e3)
+        else:
+            with PipelinedStream(
+                backend,
+                decode=decode,
+                intrinsics=recording.intrinsics,
+                rest_depth=rest_depth,
+                **dict(pipeline),
+            ) as stream:
+                for out in stream.run(frames):
+                    forces.append(out.force)
+                    if out.frame + lookahead >= warmup:
+                        arrived.append(out.arrived_s)
+                        done.append(out.done_s)
+                        compute.append(out.timing.total_ms)
+    return {
+        **stream_timing(arrived, done, compute),
+        "frames": len(done),
+        "lookahead_frames": lookahead,
+        "precision": dict(backend.precisions) if hasattr(backend, "precisions") else precision,
+        "onnx_slots": list(onnx_slots),
+        "ort_threads": ort_threads,
+        "channels_last": channels_last,
+        "pipeline": dict(pipeline) if pipeline is not None else None,
+        "forces": forces,
+    }
+
+
+def difference_to(reference: Mapping[str, Any], other: Mapping[str, Any]) -> dict[str, float]:
+    """How far a stream's forces are from a reference stream's over the same frames (same weights):
+    the largest absolute difference, and it over the reference forces' spread (std over frames)."""
+    ref, out = np.asarray(reference["forces"], float), np.asarray(other["forces"], float)
+    diff = float(np.abs(ref - out).max()) if len(ref) else float("nan")
+    spread = float(ref.std()) if len(ref) > 1 else float("nan")
+    return {"max_abs_diff": diff, "relative_to_spread": diff / spread if spread > 0 else float("nan")}
+
+
+#: streaming configurations timed per composition: (name, torch precision per slot, channels_last,
+#: slots in onnxruntime). The first of each is the fp32 reference the others are compared with.
+STREAM_CONFIGS: dict[str, list[tuple[str, dict[str, str], bool, tuple[str, ...]]]] = {
+    "lite_pointnet_causal": [
+        ("torch fp32", {}, True, ()),
+        ("onnxruntime fp32", {}, False, ("rgb", "points", "head")),
+        ("onnxruntime lite0 + head, torch PointNet bf16", {"points": "bf16"}, False, ("rgb", "head")),
+        ("torch, PointNet bf16", {"points": "bf16"}, True, ()),
+    ],
+    "rpctcn_vgg16": [
+        ("torch VGG16 bf16", {"rgb": "bf16"}, True, ()),
+        ("torch VGG16 bf16, PointNet bf16", {"rgb": "bf16", "points": "bf16"}, True, ()),
+    ],
+    "dh_tcn_causal": [
+        ("torch fp32", {}, False, ()),
+        ("onnxruntime fp32", {}, False, ("deformation", "head")),
+    ],
+}
+
+
+#: pipelined configurations (``forcevision.inference.stream_pipeline.PipelinedStream``) timed per composition
+#: beside the sequential ones: (name, the STREAM_CONFIGS entry whose backends it pipelines,
+#: onnxruntime intra-op threads per session (None: torch's count), PipelinedStream keywords). Stage
+#: ``prepare`` decodes, computes the points and runs ``early_slots``; stage ``model`` the rest and the head.
+PIPELINE_CONFIGS: dict[str, list[tuple[str, str, int | None, dict[str, Any]]]] = {
+    "lite_pointnet_causal": [
+        (
+            "pipelined: decode, points, PointNet bf16 (1 thread) → onnxruntime lite0 + head (1 thread)",
+            "onnxruntime lite0 + head, torch PointNet bf16",
+            1,
+            {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 1},
+        ),
+        (
+            "pipelined: decode, points, PointNet bf16 (1 thread) → onnxruntime lite0 + head (2 threads)",
+            "onnxruntime lite0 + head, torch PointNet bf16",
+            2,
+            {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 1},
+        ),
+        (
+            "pipelined, 3 stages: decode, points → PointNet bf16 (1 thread) → onnxruntime lite0 + head "
+            "(1 thread)",
+            "onnxruntime lite0 + head, torch PointNet bf16",
+            1,
+            {"early_slots": ["points"], "early_thread": True, "prepare_threads": 1, "model_threads": 1},
+        ),
+        (
+            "pipelined: decode, points → PointNet bf16 + onnxruntime lite0 + head (2 threads)",
+            "onnxruntime lite0 + head, torch PointNet bf16",
+            2,
+            {"early_slots": [], "prepare_threads": 1, "model_threads": 2},
+        ),
+    ],
+    "rpctcn_vgg16": [
+        (
+            "pipelined: decode, points, PointNet (1 thread) → VGG16 bf16 + head (2 threads)",
+            "torch VGG16 bf16",
+            None,
+            {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 2},
+        ),
+    ],
+}
+
+
+def stream_comparison(
+    name: str,
+    model: Mapping[str, Any],
+    frames: Sequence[Mapping[str, str]],
+    recording: Any,
+    warmup: int,
+    pipelined: bool = True,
+    rest_depth: np.ndarray | None = None,
+) -> dict[str, Any]:
+    """Every configuration of :data:`STREAM_CONFIGS` ``[name]`` and (``pipelined``) of
+    :data:`PIPELINE_CONFIGS` ``[name]``, side by side: throughput and latency, each one's force
+    difference to the first, and a pipelined one's to the sequential stream it pipelines (same backends:
+    0 unless the thread counts change the kernels' sums). ``best`` names the highest throughput at the
+    median, ``best_sequential`` the best without a pipeline; the latency is ``best``'s."""
+    sequential = {entry[0]: entry for entry in STREAM_CONFIGS[name]}
+    plan: list[tuple[str, str | None, int | None, Mapping[str, Any] | None]] = [
+        (label, None, None, None) for label in sequential
+    ]  # (label, the sequential stream it pipelines, onnxruntime threads, PipelinedStream keywords)
+    for label, base, ort_threads, pipeline in PIPELINE_CONFIGS.get(name, []) if pipelined else []:
+        if base not in sequential:
+            raise ValueError(
+                f"PIPELINE_CONFIGS['{name}']: '{label}' pipelines '{base}', which is not one of "
+                f"STREAM_CONFIGS['{name}'] ({sorted(sequential)})"
+            )
+        plan.append((label, base, ort_threads, pipeline))
+    runs: dict[str, dict[str, Any]] = {}
+    for label, base, ort_threads, pipeline in plan:
+        _, precision, channels_last, onnx_slots = sequential[base or label]
+        runs[label] = stream_rate(
+            model,
+            frames,
+            recording,
+            precision=precision,
+            channels_last=channels_last,
+            warmup=warmup,
+            onnx_slots=onnx_slots,
+            pipeline=pipeline,
+            ort_threads=ort_threads,
+            rest_depth=rest_depth,
+        )
+        if base is not None:
+            runs[label]["pipelines"] = base
+            runs[label]["difference_to_sequential"] = difference_to(runs[base], runs[label])
+    reference = next(iter(runs.values()))
+    for run in runs.values():
+        run["difference_to_first"] = difference_to(reference, run)
+    for run in runs.values():
+        run.pop("forces")
+    best = max(runs, key=lambda k: runs[k]["fps_p50"])
+    best_sequential = max(sequential, key=lambda k: runs[k]["fps_p50"])
+    return {
+        "configs": runs,
+        "best": best,
+        "fps_p50": runs[best]["fps_p50"],
+        "fps_p99": runs[best]["fps_p99"],
+        "latency_ms_p50": runs[best]["latency_ms_p50"],
+        "latency_ms_p99": runs[best]["latency_ms_p99"],
+        "latency_fps_p50": runs[best]["latency_fps_p50"],
+        "best_sequential": best_sequential,
+        "sequential_fps_p50": runs[best_sequential]["fps_p50"],
+    }
