@@ -78,7 +78,7 @@ def checkpoint_points(module: Any) -> PointCloudSpec:
 
 
 class TorchBackend:
-    """An :class:`InferenceBackend` on a ``ForceLitModule`` (``forcevision.cli.eval.load_checkpoint`` gives one).
+    """An :class:`InferenceBackend` on a ``ForceLitModule`` (``forcevision.inference.checkpoint.load_checkpoint`` gives one).
 
     The module is put in eval mode and runs under ``torch.inference_mode`` on the device it is on (move it
     first). ``precision="bf16"`` runs the encoders under bf16 autocast, as the staged feature extraction

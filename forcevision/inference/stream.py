@@ -1,18 +1,15 @@
-"""Live force estimation, one frame at a time: ``python -m forcevision stream ckpt_path=<file> source=<dir>``.
+"""Live force estimation, one frame at a time: :class:`StreamingPredictor`.
 
 :class:`StreamingPredictor` takes raw frames as a camera delivers them and gives each frame's force as soon
 as the head's window around it is complete: at once for a causal head (lookahead 0), ``lookahead`` frames
 later for a centred one. Every frame is encoded exactly once per encoder slot; a ring buffer keeps the raw
-features of the last ``receptive_field`` frames for the head. The command line replays a recording through
-it (at the recording's frame rate with ``realtime=true``), prints latency percentiles and the frame rate,
-and writes ``stream.csv`` (frame, force, latency_ms; lower, upper where the checkpoint carries a calibrated
-interval) to its run folder. A Hydra app on ``conf/stream.yaml``.
+features of the last ``receptive_field`` frames for the head. ``python -m forcevision stream`` replays a
+recording through it (:mod:`forcevision.inference.replay`); :mod:`forcevision.inference.stream_pipeline`
+overlaps preparation and the model across frames.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -20,14 +17,12 @@ from typing import Any
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
 
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Intrinsics, Recording
-from forcevision.config.app import run_app
 from forcevision.inference.backends import FrameConverter, InferenceBackend
 
-__all__ = ["Prediction", "PushTiming", "StreamingPredictor", "main", "recording_frame", "run"]
+__all__ = ["Prediction", "PushTiming", "StreamingPredictor", "recording_frame"]
 
 
 @dataclass(frozen=True)
@@ -219,195 +214,3 @@ def recording_frame(recording: Recording, i: int) -> dict[str, Any]:
     if recording.state is not None:
         frame["state"] = recording.state[i]
     return frame
-
-
-def _pick(recordings: Sequence[Recording], which: Any) -> Recording:
-    """The recording named (or indexed) by ``recording``; the first when None."""
-    if which is None:
-        return recordings[0]
-    names = [r.name for r in recordings]
-    if str(which) in names:
-        return recordings[names.index(str(which))]
-    if isinstance(which, int) and 0 <= which < len(recordings):
-        return recordings[which]
-    raise ValueError(f"recording: no recording {which!r} in source; it holds {names}")
-
-
-def _rest_frames(recording: Recording, frames: int | None) -> np.ndarray:
-    """The first ``frames`` frame indices of the recording (None: all), for a rest-state estimate."""
-    n = len(recording) if frames is None else int(frames)
-    if n < 1:
-        raise ValueError(f"rest_frames: must be a positive number of frames, got {frames}")
-    return np.arange(min(n, len(recording)))
-
-
-def _rest_depth(recording: Recording, frames: int | None) -> np.ndarray:
-    """The recording's rest depth: its own, else the per-pixel median of its first ``frames`` (None: all)."""
-    from forcevision.data.deformation import estimate_rest_depth
-
-    if recording.rest_depth is not None:
-        return recording.rest_depth
-    return estimate_rest_depth(recording.depth, _rest_frames(recording, frames))
-
-
-def _rest_image(recording: Recording, frames: int | None) -> np.ndarray:
-    """The recording's rest image: its own, else the per-pixel median of its first ``frames`` (None: all)."""
-    from forcevision.data.deformation import estimate_rest_image
-
-    if recording.rest_rgb is not None:
-        return recording.rest_rgb
-    return estimate_rest_image(recording.rgb, _rest_frames(recording, frames))
-
-
-def stream_backend(module: Any, cfg: DictConfig) -> InferenceBackend:
-    """The backend ``cfg`` asks for: torch at ``precision`` (a string or per slot), or the ``onnx`` export's
-    graphs for ``onnx_slots`` (default all, and the head) with torch for the rest."""
-    from omegaconf import OmegaConf
-
-    from forcevision.inference.backends import TorchBackend, onnx_where_asked
-
-    precision = cfg.precision or module.provenance["extract_precision"]
-    if OmegaConf.is_config(precision):
-        precision = OmegaConf.to_container(precision)
-    torch_backend = TorchBackend(
-        module,
-        precision=precision if isinstance(precision, Mapping) else str(precision),
-        channels_last=bool(cfg.channels_last),
-    )
-    if not cfg.get("onnx"):
-        return torch_backend
-    from forcevision.cli.export import OnnxBackend
-
-    slots = list(cfg.onnx_slots) if cfg.get("onnx_slots") is not None else None
-    return onnx_where_asked(torch_backend, OnnxBackend(cfg.onnx, threads=cfg.threads), slots)
-
-
-def _pipeline(backend: InferenceBackend, cfg: DictConfig, camera: Mapping[str, Any]) -> Any:
-    """The ``pipeline=true`` stream: a PipelinedStream with ``pipeline_early_slots``,
-    ``pipeline_early_thread`` and ``pipeline_threads`` (``[prepare, model]`` torch threads) from ``cfg``."""
-    from forcevision.inference.stream_pipeline import PipelinedStream
-
-    threads = cfg.get("pipeline_threads")
-    if threads is not None and (isinstance(threads, str | int) or len(threads) != 2):
-        raise ValueError(
-            f"pipeline_threads: expected [prepare, model] torch threads (e.g. [1, 1]) or null, got {threads}"
-        )
-    prepare, model = (None, None) if threads is None else (int(threads[0]), int(threads[1]))
-    return PipelinedStream(
-        backend,
-        cfg.lookahead,
-        early_slots=list(cfg.get("pipeline_early_slots") or []),
-        early_thread=bool(cfg.get("pipeline_early_thread")),
-        prepare_threads=prepare,
-        model_threads=model,
-        **camera,
-    )
-
-
-def _percentile(values: Sequence[float], q: float) -> float:
-    return float(np.percentile(np.asarray(values, dtype=np.float64), q)) if values else float("nan")
-
-
-def run(cfg: DictConfig) -> int:
-    """Hydra task: replay ``cfg.source`` through a StreamingPredictor; print latency and fps, write stream.csv."""
-    from forcevision.utils.runtime import keep_freed_memory
-
-    keep_freed_memory()  # no page-fault storm from large activations re-mapped on every push
-    from hydra.core.hydra_config import HydraConfig
-
-    from forcevision.registry import discovery
-    from forcevision.data.deformation import REST_IMAGE_INPUTS
-    from forcevision.data.features import resolve_device, uses_rest_depth
-    from forcevision.data.loading import load_recordings
-    from forcevision.cli.eval import load_checkpoint
-    from forcevision.utils.outputs import atomic_write_text
-
-    if cfg.threads is not None:
-        torch.set_num_threads(int(cfg.threads))
-    discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
-    module = load_checkpoint(cfg.ckpt_path).to(resolve_device(str(cfg.device)))
-    backend = stream_backend(module, cfg)
-    recording = _pick(load_recordings({"root": str(cfg.source)}), cfg.recording)
-    keys = set(backend.slots.values())
-    needs_rest = any(uses_rest_depth(key, backend.points) for key in keys - set(REST_IMAGE_INPUTS))
-    camera = {
-        "rest_depth": _rest_depth(recording, cfg.rest_frames) if needs_rest else None,
-        "rest_rgb": _rest_image(recording, cfg.rest_frames) if keys & set(REST_IMAGE_INPUTS) else None,
-        "intrinsics": recording.intrinsics,
-        "depth_scale": recording.depth_scale,
-        "meta": recording.meta,
-    }
-    pipeline = _pipeline(backend, cfg, camera) if cfg.get("pipeline") else None
-    predictor = pipeline.predictor if pipeline else StreamingPredictor(backend, cfg.lookahead, **camera)
-    n = len(recording) if cfg.max_frames is None else min(int(cfg.max_frames), len(recording))
-    if n < 1:
-        raise ValueError(f"max_frames: must be a positive number of frames, got {cfg.max_frames}")
-    t = recording.t.astype(np.int64)
-    interval_s = float(np.median(np.diff(t[:n]))) * 1e-9 if n > 1 else float("nan")
-    print(f"{recording.name}: {n} frames at {1 / interval_s:.1f} fps; {(pipeline or predictor).describe()}")
-    rows: list[Prediction] = []
-    timings: list[PushTiming] = []
-    start = time.perf_counter()
-    try:
-        for i in range(n):
-            if cfg.realtime:
-                delay = (t[i] - t[0]) * 1e-9 - (time.perf_counter() - start)
-                if delay > 0:
-                    time.sleep(delay)
-            if pipeline is not None:
-                rows += pipeline.push(recording_frame(recording, i))
-                continue
-            out = predictor.push(recording_frame(recording, i))
-            timings.append(predictor.last_timing)
-            if out is not None:
-                rows.append(out)
-        if pipeline is not None:
-            rows += pipeline.flush()
-            timings = [p.timing for p in rows]  # per output: compute of its completing frame, both stages
-    finally:
-        if pipeline is not None:
-            pipeline.close()
-    elapsed = time.perf_counter() - start
-    text = io.StringIO()
-    writer = csv.writer(text, lineterminator="\n")
-    bounded = bool(rows) and rows[0].lower is not None  # the checkpoint carries a calibrated interval
-    writer.writerow(["frame", "force", "latency_ms", *(["lower", "upper"] if bounded else [])])
-    writer.writerows(
-        [
-            p.frame,
-            f"{p.force:.6g}",
-            f"{p.latency_ms:.3f}",
-            *([f"{p.lower:.6g}", f"{p.upper:.6g}"] if bounded else []),
-        ]
-        for p in rows
-    )
-    path = atomic_write_text(f"{HydraConfig.get().runtime.output_dir}/stream.csv", text.getvalue())
-    total = [tm.total_ms for tm in timings]
-    if pipeline is not None:  # latency_ms: arrival → force, waiting between the stages included
-        arrival = [p.latency_ms for p in rows]
-        print(
-            f"pipelined, arrival → force: p50 {_percentile(arrival, 50):.2f} ms, p99 "
-            f"{_percentile(arrival, 99):.2f} ms; compute (both stages) below"
-        )
-    print(
-        f"latency per frame: p50 {_percentile(total, 50):.2f} ms, p99 {_percentile(total, 99):.2f} ms "
-        f"(encode p50 {_percentile([tm.encode_ms for tm in timings], 50):.2f} ms, head p50 "
-        f"{_percentile([p.timing.head_ms for p in rows], 50):.2f} ms); "
-        f"{n / max(elapsed, 1e-9):.1f} fps over {n} frames "
-        f"({'real time' if cfg.realtime else 'as fast as possible'})"
-    )
-    wait = predictor.waits_for
-    print(
-        f"each output waits for {wait} future frame(s) ({wait * interval_s * 1e3:.0f} ms at the recording's "
-        f"rate) plus the latency; {len(rows)} outputs → {path}"
-    )
-    return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """CLI entry point (Hydra, ``conf/stream.yaml``); ``argv`` defaults to ``sys.argv[1:]``; the exit code."""
-    return run_app("stream", run, argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -10,7 +10,7 @@ import pytest
 from tests.conftest import compose_train
 
 TRAIN = [
-    "experiment=pc_tcn_liver",
+    "model=pc_tcn",
     "debug=fast",
     "trainer.fast_dev_run=false",
     "trainer.max_epochs=2",

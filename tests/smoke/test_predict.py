@@ -20,7 +20,7 @@ from tests.conftest import LIVER_SAMPLE, compose_train, requires_shared
 REPO = Path(__file__).resolve().parents[2]
 #: a tiny RGB-only model (ResNet18 → TCN, 7 frames before and after) trained in seconds
 RGB_TRAIN = [
-    "experiment=rgb_tcn_liver",
+    "model=rgb_tcn",
     "model/encoder@model.encoders.rgb=resnet18",
     "debug=fast",
     "trainer.fast_dev_run=false",
@@ -28,7 +28,7 @@ RGB_TRAIN = [
     "logger=none",
 ]
 #: a tiny depth model (PointNet on points → TCN)
-PC_TRAIN = ["experiment=pc_tcn_liver", *RGB_TRAIN[2:]]
+PC_TRAIN = ["model=pc_tcn", *RGB_TRAIN[2:]]
 #: the training data of debug=fast, as generator arguments
 FAST_DATA = {"n_recordings": 1, "frames": 64, "rgb_size": 64, "depth_size": 48}
 HALF_WINDOW = 7
@@ -123,8 +123,8 @@ def _check_video_outputs(out: Path, frames: int, size: tuple[int, int], fps: flo
 
 def test_video_without_forces_gets_a_row_per_frame_a_plot_and_an_overlay(rgb_ckpt, store, tmp_path):
     """A video made from synthetic frames, through the command line's main (out defaults to the run dir)."""
-    from forcevision.data.store import open_store
     from forcevision.cli.predict import main
+    from forcevision.data.store import open_store
 
     rec = open_store(store)
     video = _write_video(tmp_path / "clip.mp4", np.asarray(rec.rgb), fps=25.0)
@@ -136,7 +136,7 @@ def test_video_without_forces_gets_a_row_per_frame_a_plot_and_an_overlay(rgb_ckp
 
 @requires_shared
 def test_video_of_the_shared_liver_sample(rgb_ckpt, tmp_path):
-    from forcevision.cli.predict import detect_source
+    from forcevision.inference.sources import detect_source
 
     files = [LIVER_SAMPLE / "rgbimage1-1" / f"data{i}.png" for i in range(1, 61)]
     frames = np.stack([cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB) for f in files])
@@ -200,12 +200,14 @@ def test_depth_checkpoint_on_an_rgb_video_fails_before_reading_or_encoding(
 ):
     from forcevision.cli import predict
     from forcevision.data.store import open_store
+    from forcevision.inference import sources
+    from forcevision.runner import predict as predict_run
 
     def forbidden(*args, **kwargs):
         raise AssertionError("frames were read or encoded before the checkpoint's needs were checked")
 
-    for name in ("read_video", "count_frames", "serve_features"):
-        monkeypatch.setattr(predict, name, forbidden)
+    for module, name in ((sources, "read_video"), (sources, "count_frames"), (predict_run, "serve_features")):
+        monkeypatch.setattr(module, name, forbidden)
     video = _write_video(tmp_path / "clip.mp4", np.asarray(open_store(store).rgb[:20]), fps=25.0)
     with pytest.raises(ValueError, match=r"ckpt_path: checkpoint .*best.ckpt' needs depth and points input"):
         _predict([f"ckpt_path={pc_ckpt}", f"source={video}"], tmp_path / "run")
@@ -233,7 +235,7 @@ def test_help_lists_the_options(tmp_path):
 
 
 def test_source_errors_name_the_key(rgb_ckpt, store, tmp_path):
-    from forcevision.cli.predict import detect_source
+    from forcevision.inference.sources import detect_source
 
     (tmp_path / "notes.txt").write_text("x")
     with pytest.raises(ValueError, match="source: .*notes.txt' is a file but not a video"):

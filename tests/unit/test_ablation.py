@@ -6,7 +6,9 @@ import json
 
 import pytest
 
-from forcevision.cli.ablation import common_margin, head_margin, job_overrides, main, summarise, to_markdown
+from forcevision.cli.ablation import main
+from forcevision.runner.ablation import summarise, to_markdown
+from forcevision.runner.ablation_sweep import common_margin, head_margin, job_overrides
 
 
 def _rec(model: str, seed: int, mae: float) -> dict:

@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 import pytest
 
+from forcevision.data.ingest import ingest
 from forcevision.data.store import open_store
-from forcevision.cli.ingest import ingest
 
 N = 6
 T0 = 1_000_000_000
@@ -382,7 +382,7 @@ def test_bad_input(case: Case, tmp_path: Path) -> None:
 def test_rosbag_unreadable_bag(tmp_path: Path) -> None:
     """An unreadable bag is named in the error (the rosbag reader's own tests cover the rest)."""
     rosbag = pytest.importorskip("forcevision.data.formats.rosbag")
-    from forcevision.cli import ingest as ingest_mod
+    from forcevision.data import ingest as ingest_mod
 
     if "rosbag" not in ingest_mod.INGEST_FORMATS:
         pytest.skip("the rosbag format is not registered with ingest yet")

@@ -129,7 +129,7 @@ def test_the_calibrating_split_follows_calibrate_on_and_a_missing_calib_split_is
 def test_a_crossfit_run_calibrates_on_out_of_fold_and_calib_frames(compose):
     cfg = compose(
         [
-            "experiment=state_tcn_liver",
+            "model=state_tcn",
             "debug=fast",
             "trainer.fast_dev_run=false",
             "trainer.max_epochs=1",

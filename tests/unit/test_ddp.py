@@ -30,7 +30,7 @@ DDP = ["trainer=ddp", "trainer.devices=2", "trainer.accelerator=cpu"]
 #: tiny data on which a BatchNorm-free head (lstm) trains for real: 32 training windows (a multiple of the
 #: global batch of 4), 5 val and 9 test windows (odd: a padding sampler would repeat one on 2 ranks)
 TINY = [
-    "experiment=pc_tcn_liver",
+    "model=pc_tcn",
     "model/temporal=lstm",
     "debug=fast",
     "data.synthetic.frames=60",
@@ -84,7 +84,7 @@ def test_validation_shares_hold_each_window_once(compose):
     from forcevision.lit.datamodule import ForceDataModule
 
     cfg = compose(
-        ["experiment=pc_tcn_liver", "debug=fast", "data.synthetic.frames=60", "data.split.method=random"]
+        ["model=pc_tcn", "debug=fast", "data.synthetic.frames=60", "data.split.method=random"]
     )
     dm = ForceDataModule(to_container(cfg.data), 7, 7, ["points"])
     dm.setup()
@@ -142,7 +142,7 @@ def test_force_metrics_sync_across_two_gloo_processes(tmp_path):
 
 # -- the feature cache, built by two ranks --------------------------------------------------------------
 def _estimator(compose) -> tuple[ForceEstimator, PointCloudSpec]:
-    cfg = compose(["experiment=pc_tcn_liver", "debug=fast"])
+    cfg = compose(["model=pc_tcn", "debug=fast"])
     return ForceEstimator(**to_container(cfg.model), seed=0), PointCloudSpec.from_config(
         to_container(cfg.data.points)
     )

@@ -92,7 +92,7 @@ def test_data_module_fits_the_rest_depth_on_training_frames_only(compose):
     from forcevision.lit.datamodule import ForceDataModule
     from forcevision.runner.pipeline import assemble
 
-    cfg = compose(["experiment=deformation_tcn_liver", "debug=fast", "train_mode=end_to_end"])
+    cfg = compose(["experiment=explore/deformation_tcn_liver", "debug=fast", "train_mode=end_to_end"])
     dm = assemble(cfg).datamodule
     assert dm.rest_sources and set(dm.rest_sources.values()) == {"train"}
     rec = dm.recordings[0]
@@ -153,7 +153,7 @@ def test_pointnet_with_displacement_reads_four_channels_and_the_data_follow(comp
     with pytest.raises(ValueError, match=r"expected points \[N, P, 4\] \(x, y, z, displacement\)"):
         enc(torch.randn(2, 128, 3))
     cfg = compose(
-        ["experiment=pc_tcn_liver", "debug=fast", "model/encoder@model.encoders.points=pointnet_displacement"]
+        ["model=pc_tcn", "debug=fast", "model/encoder@model.encoders.points=pointnet_displacement"]
     )
     parts = assemble(cfg)
     module, dm = parts.module, parts.datamodule

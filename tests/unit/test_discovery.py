@@ -183,7 +183,7 @@ def _run_cli(args: list[str], cwd: Path, pythonpath: list[Path] = ()) -> subproc
 
 
 TINY_RUN = [
-    "experiment=rgb_tcn_liver",
+    "model=rgb_tcn",
     "debug=fast",
     "logger=none",
     "model/temporal=single_frame",

@@ -61,7 +61,7 @@ def test_staged_and_end_to_end_predict_the_same(compose):
 
 
 def test_each_frame_of_a_clip_is_encoded_once(compose):
-    cfg = compose(["experiment=pc_tcn_liver", "debug=fast", "trainer.fast_dev_run=false"])
+    cfg = compose(["model=pc_tcn", "debug=fast", "trainer.fast_dev_run=false"])
     parts = assemble(cfg)
     module, dm = parts.module, parts.datamodule
     ds = ClipDataset(dm.recordings, dm.splits["train"], dm.spec, centres=8, keys=["points"], points=dm.points)
@@ -88,7 +88,7 @@ def test_padding_frames_never_enter_batchnorm_statistics(compose):
     """A batch of clips of unequal length updates BN running stats exactly as its real frames alone do."""
     cfg = compose(
         [
-            "experiment=deformation_tcn_liver",
+            "experiment=explore/deformation_tcn_liver",
             "debug=fast",
             "trainer.fast_dev_run=false",
             "data.synthetic.frames=96",
@@ -136,7 +136,7 @@ def test_padding_frames_never_enter_batchnorm_statistics(compose):
 
 
 def test_end_to_end_standardisers_come_from_training_frames(compose):
-    cfg = compose(["experiment=deformation_tcn_liver", "debug=fast", "trainer.fast_dev_run=false"])
+    cfg = compose(["experiment=explore/deformation_tcn_liver", "debug=fast", "trainer.fast_dev_run=false"])
     module = assemble(cfg).module
     std = module.estimator.standardisers["deformation"]
     assert not torch.allclose(std.mean, torch.zeros_like(std.mean))  # not left at identity

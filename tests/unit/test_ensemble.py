@@ -7,9 +7,9 @@ import csv
 import pytest
 import torch
 
-from forcevision.runner import pipeline
-from forcevision.cli.eval import load_checkpoint
+from forcevision.inference.checkpoint import load_checkpoint
 from forcevision.models.estimator import ForceEstimator
+from forcevision.runner import pipeline
 
 ENC, FUS, HEAD = {"s": {"name": "state"}}, {"name": "attention", "d_model": 16, "n_heads": 2}, {"name": "tcn"}
 
@@ -20,7 +20,7 @@ def _members(est: ForceEstimator, features: dict) -> torch.Tensor:
 
 def _training_module_and_batch(compose, overrides: list[str], n: int):
     """A state_tcn ensemble module in training mode and a batch of ``n`` random cached-feature windows."""
-    module = pipeline.assemble(compose(["experiment=state_tcn_liver", "debug=fast", *overrides])).module
+    module = pipeline.assemble(compose(["model=state_tcn", "debug=fast", *overrides])).module
     module.train()
     batch = {
         "features": {slot: torch.randn(n, 15, d) for slot, d in module.estimator.out_dims.items()},
@@ -75,7 +75,7 @@ def test_bad_members_are_clear_errors(compose):
         ForceEstimator(ENC, FUS, HEAD, members=2, uncertainty="gaussian")
     with pytest.raises(ValueError, match="model.members=2 needs train_mode=staged"):
         pipeline.run(
-            compose(["experiment=state_tcn_liver", "debug=fast", "model.members=2", "train_mode=end_to_end"])
+            compose(["model=state_tcn", "debug=fast", "model.members=2", "train_mode=end_to_end"])
         )
 
 
@@ -101,7 +101,7 @@ def test_an_ensemble_trains_checkpoints_and_streams_as_one_model(compose):
 
     cfg = compose(
         [
-            "experiment=state_tcn_liver",
+            "model=state_tcn",
             "debug=fast",
             "trainer.fast_dev_run=false",
             "trainer.max_epochs=2",
@@ -181,12 +181,12 @@ def test_member_bootstrap_weights_each_members_loss_by_its_own_counts(compose):
 
 def test_member_bootstrap_needs_an_ensemble_and_a_block_length(compose):
     with pytest.raises(ValueError, match="member_bootstrap=15 resamples .* model.members=1"):
-        pipeline.run(compose(["experiment=state_tcn_liver", "debug=fast", "member_bootstrap=15"]))
+        pipeline.run(compose(["model=state_tcn", "debug=fast", "member_bootstrap=15"]))
     with pytest.raises(ValueError, match="member_bootstrap: expected null or a positive number of frames"):
         pipeline.run(
-            compose(["experiment=state_tcn_liver", "debug=fast", "model.members=2", "member_bootstrap=0"])
+            compose(["model=state_tcn", "debug=fast", "model.members=2", "member_bootstrap=0"])
         )
     metrics = pipeline.run(
-        compose(["experiment=state_tcn_liver", "debug=fast", "model.members=2", "member_bootstrap=15"])
+        compose(["model=state_tcn", "debug=fast", "model.members=2", "member_bootstrap=15"])
     )
     assert metrics["test"]["mae"] > 0

@@ -16,17 +16,11 @@ from omegaconf import OmegaConf
 pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")
 
-from forcevision.cli.export import (  # noqa: E402 - after the skips
-    MANIFEST,
-    ExportCheckError,
-    ExportError,
-    OnnxBackend,
-    export_checkpoint,
-    main,
-    onnx_symbolics,
-    ort_session,
-)
+from forcevision.cli.export import main  # noqa: E402 - after the skips
 from forcevision.config.app import logging_restored  # noqa: E402
+from forcevision.inference.export import ExportCheckError, ExportError, export_checkpoint  # noqa: E402
+from forcevision.inference.onnx_backend import MANIFEST, OnnxBackend, ort_session  # noqa: E402
+from forcevision.inference.onnx_ops import onnx_symbolics  # noqa: E402
 from forcevision.lit.module import ForceLitModule  # noqa: E402
 
 TOL = 1e-4
@@ -287,7 +281,7 @@ def test_help_lists_the_export_options(capsys, tmp_path, monkeypatch):
 
 def test_slot_backends_mix_onnx_and_torch_and_equal_the_module(points_depth):
     from forcevision.inference.backends import SlotBackends, TorchBackend
-    from forcevision.inference.stream import stream_backend
+    from forcevision.inference.replay import stream_backend
 
     module, _, out = points_depth
     torch_backend = TorchBackend(module)

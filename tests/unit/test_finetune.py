@@ -79,7 +79,7 @@ def test_unknown_slot_is_an_error_naming_the_key(recordings):
 
 def test_run_with_finetuning_records_it_and_checkpoints_the_tuned_encoder(compose):
     over = [
-        "experiment=state_tcn_liver",
+        "model=state_tcn",
         "debug=fast",
         "logger=csv",
         "model.encoders.state.hidden=[8]",
@@ -97,7 +97,7 @@ def test_run_with_finetuning_records_it_and_checkpoints_the_tuned_encoder(compos
 
 def test_finetuning_is_a_staged_step(compose):
     cfg = compose(
-        ["experiment=state_tcn_liver", "debug=fast", "train_mode=end_to_end", "finetune.slots=[state]"]
+        ["model=state_tcn", "debug=fast", "train_mode=end_to_end", "finetune.slots=[state]"]
     )
     with pytest.raises(ValueError, match="finetune.slots"):
         assemble(cfg)

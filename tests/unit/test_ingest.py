@@ -9,10 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
+from forcevision.cli.ingest import main
 from forcevision.data.formats.folder import FolderFormatError
 from forcevision.data.formats.video import VideoFormatError
+from forcevision.data.ingest import ingest
 from forcevision.data.store import open_store
-from forcevision.cli.ingest import ingest, main
 
 N = 6
 MS = 1_000_000

@@ -8,17 +8,16 @@ import cv2
 import numpy as np
 import pytest
 
+from forcevision.cli.ingest import main as ingest_main
+from forcevision.cli.ply import main as ply_main
 from forcevision.data.features import recording_fingerprint
 from forcevision.data.formats.force_log import ForceLogError, detect_time_unit, read_force_log
 from forcevision.data.formats.video_csv import VideoCsvFormatError, frame_times_ns, read_video_csv
 from forcevision.data.frames import PointCloudSpec, frame_inputs
-from forcevision.data.ply import PlyError, export_ply, frame_cloud, read_ply, write_ply
+from forcevision.data.ingest import ingest
+from forcevision.data.ply import PlyError, export_ply, frame_cloud, frame_list, read_ply, write_ply
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.store import open_store
-from forcevision.cli.ingest import ingest
-from forcevision.cli.ingest import main as ingest_main
-from forcevision.cli.ply import frame_list
-from forcevision.cli.ply import main as ply_main
 from forcevision.runner.composition import recording_summaries
 
 N_FRAMES, FPS, SIZE = 20, 25.0, (32, 24)  # video: 20 frames at 25 fps → every 40 ms, 0..760 ms

@@ -16,7 +16,7 @@ from forcevision.evaluation.intervals import (
     otsu_edge,
     rest_contact_edges,
 )
-from forcevision.runner.pipeline import interval_bins
+from forcevision.runner.events import interval_bins
 
 
 def _regimes(rng: np.random.Generator, n: int, rest_share: float) -> tuple[np.ndarray, np.ndarray]:
@@ -140,14 +140,14 @@ def test_training_forces_without_a_rest_contact_split_give_one_bin_with_a_warnin
 def test_a_mondrian_run_saves_its_bins_and_the_stream_uses_them(compose):
     """intervals.scale=mondrian end to end: the edge from the training forces in metrics.json, the same
     calibration in the checkpoint, and the streaming predictor's half-width is its bin's threshold."""
-    from forcevision.runner import pipeline
-    from forcevision.cli.eval import load_checkpoint
     from forcevision.inference.backends import TorchBackend
+    from forcevision.inference.checkpoint import load_checkpoint
     from forcevision.inference.stream import StreamingPredictor, recording_frame
+    from forcevision.runner import pipeline
 
     cfg = compose(
         [
-            "experiment=state_tcn_liver",
+            "model=state_tcn",
             "debug=fast",
             "trainer.fast_dev_run=false",
             "trainer.max_epochs=1",

@@ -64,7 +64,7 @@ def test_synth_killed_while_writing_stores_leaves_only_whole_stores(tmp_path):
 def test_training_killed_while_building_the_feature_cache_leaves_a_readable_cache(tmp_path):
     cache = tmp_path / "cache"
     cmd = [
-        sys.executable, "-m", "forcevision", "experiment=pc_tcn_liver", "debug=fast",
+        sys.executable, "-m", "forcevision", "model=pc_tcn", "debug=fast",
         "trainer.fast_dev_run=false", "trainer.max_epochs=1",  # the whole cache (fast_dev_run encodes 1 batch)
         "data.synthetic.n_recordings=4", f"paths.cache_dir={cache}", f"hydra.run.dir={tmp_path / 'run'}",
     ]  # fmt: skip

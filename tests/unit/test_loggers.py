@@ -29,7 +29,7 @@ def fit(compose, tmp_path, monkeypatch):
     def _fit(logger: str) -> tuple[Path, dict[str, Any]]:
         cfg = compose(
             [
-                "experiment=state_tcn_liver",  # no image encoder: the fit is the cheap part
+                "model=state_tcn",  # no image encoder: the fit is the cheap part
                 "debug=fast",
                 "trainer.fast_dev_run=false",  # fast_dev_run swaps the loggers for a dummy
                 "trainer.max_epochs=1",

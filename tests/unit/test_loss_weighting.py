@@ -8,8 +8,8 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from forcevision.lit.module import LOSS_WEIGHTINGS, LOSSES, ForceLitModule, sample_weights
 from forcevision.evaluation.metrics import inverse_bin_weights
+from forcevision.lit.module import LOSS_WEIGHTINGS, LOSSES, ForceLitModule, sample_weights
 
 TINY = {
     "encoders": {"depth": {"name": "depth_cnn", "out_dim": 4, "width": 4}},

@@ -118,7 +118,7 @@ def test_on_nan_value_is_checked():
 
 
 # -- whole runs ---------------------------------------------------------------------------------------------
-FAST = ["experiment=single_frame_state_liver", "debug=fast", "logger=none", "callbacks=none"]
+FAST = ["model=single_frame_state", "debug=fast", "logger=none", "callbacks=none"]
 
 
 def _inject_nan_target(monkeypatch, frame: int = 20):

@@ -40,13 +40,13 @@ def test_the_switch_records_a_download_attempt(network_disabled):
 
 
 def test_a_main_training_job_runs_with_the_network_disabled(compose, network_disabled, monkeypatch):
-    from forcevision.cli.eval import load_checkpoint
     from forcevision.cli.train import run
+    from forcevision.inference.checkpoint import load_checkpoint
 
     monkeypatch.delenv("FORCEVISION_OFFLINE", raising=False)  # the defaults, not the tests' offline switch
     cfg = compose(
         [
-            "experiment=pc_tcn_liver",  # PointNet → TCN: no encoder with downloadable weights
+            "model=pc_tcn",  # PointNet → TCN: no encoder with downloadable weights
             "debug=fast",
             "trainer.fast_dev_run=false",  # a real epoch: ModelCheckpoint writes, the pipeline reloads it
             "trainer.max_epochs=1",
@@ -104,7 +104,7 @@ def test_a_checkpoint_of_a_pretrained_encoder_reloads_without_network_or_its_wei
     import lightning as L
     import torch
 
-    from forcevision.cli.eval import load_checkpoint
+    from forcevision.inference.checkpoint import load_checkpoint
     from forcevision.lit.module import ForceLitModule
 
     weights = tmp_path / "pointnet.pt"

@@ -143,10 +143,10 @@ def bars(monkeypatch) -> list[tuple[str, Bar]]:
             yield bar
 
     import forcevision.data.features
-    import forcevision.cli.ingest
+    import forcevision.data.ingest
     import forcevision.synth.generate
 
-    for module in (forcevision.synth.generate, forcevision.cli.ingest, forcevision.data.features):
+    for module in (forcevision.synth.generate, forcevision.data.ingest, forcevision.data.features):
         monkeypatch.setattr(module, "progress_bar", spy)
     return opened
 
@@ -176,7 +176,7 @@ def test_synth_cli_quiet_prints_no_bar_but_its_report(tmp_path: Path, capsys, mo
 
 
 def test_ingest_counts_the_decoded_frames_and_quiet_keeps_the_summary(tmp_path, bars, capsys, monkeypatch):
-    from forcevision.cli.ingest import ingest
+    from forcevision.data.ingest import ingest
     from tests.unit.test_ingest import N, make_folder
 
     source = make_folder(tmp_path / "src")
@@ -233,7 +233,7 @@ def test_training_draws_its_bars_unless_quiet_and_prints_the_summary(compose, ca
     from forcevision.cli.train import run
 
     monkeypatch.setenv(PROGRESS_ENV, "1")
-    cfg = compose(["experiment=state_tcn_liver", "debug=fast", f"quiet={str(quiet).lower()}"])
+    cfg = compose(["model=state_tcn", "debug=fast", f"quiet={str(quiet).lower()}"])
     run(cfg)
     out = capsys.readouterr().out
     bars_shown = ["synth liver: rendering frames", "64/64", "state: encoding frames", "Epoch 0/0"]

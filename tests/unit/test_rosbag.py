@@ -24,9 +24,10 @@ except ImportError:  # rosbags < 0.11 writes sqlite3 only
     StoragePlugin = None
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
+from forcevision.cli.ingest import main  # noqa: E402
 from forcevision.data.formats.rosbag import RosbagFormatError, pair_frames  # noqa: E402
+from forcevision.data.ingest import ingest  # noqa: E402
 from forcevision.data.store import open_store  # noqa: E402
-from forcevision.cli.ingest import ingest, main  # noqa: E402
 
 N, H, W = 6, 8, 8
 SEC = 1_700_000_000

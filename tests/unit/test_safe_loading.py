@@ -119,7 +119,7 @@ def test_predict_cli_refuses_the_payload(evil, tmp_path, capsys):
 
 
 def test_stream_cli_refuses_the_payload(evil, tmp_path, capsys):
-    from forcevision.inference.stream import main
+    from forcevision.cli.stream import main
 
     ckpt, marker = evil
     assert main([f"ckpt_path={ckpt}", f"source={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}"]) == 1
@@ -129,7 +129,7 @@ def test_stream_cli_refuses_the_payload(evil, tmp_path, capsys):
 
 
 def test_export_refuses_the_payload(evil, tmp_path):
-    from forcevision.cli.export import export_checkpoint
+    from forcevision.inference.export import export_checkpoint
 
     ckpt, marker = evil
     with pytest.raises(UnsafeCheckpointError, match=REFUSED):
@@ -149,7 +149,7 @@ def test_a_state_dict_file_with_a_payload_is_refused(tmp_path):
 
 
 def test_a_normal_checkpoint_loads_and_predicts_the_same(good_ckpt):
-    from forcevision.cli.eval import load_checkpoint
+    from forcevision.inference.checkpoint import load_checkpoint
 
     path, module = good_ckpt
     assert CHECKPOINT_GLOBALS == ()  # nothing beyond weights_only's tensors and plain containers is needed
@@ -165,7 +165,7 @@ def test_a_normal_checkpoint_loads_and_predicts_the_same(good_ckpt):
 
 
 def test_a_missing_checkpoint_is_named():
-    from forcevision.cli.eval import load_checkpoint
+    from forcevision.inference.checkpoint import load_checkpoint
 
     with pytest.raises(FileNotFoundError, match=r"ckpt_path: '.*nowhere.ckpt' is not a file"):
         load_checkpoint("/nowhere.ckpt")

@@ -13,13 +13,14 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader
 
+from forcevision.cli.stream import main
 from forcevision.data.datasets import WindowDataset, collate_windows
 from forcevision.data.deformation import estimate_rest_depth
 from forcevision.data.store import write_store
 from forcevision.data.windows import WindowSpec
 from forcevision.inference.backends import InferenceBackend, TorchBackend, frame_to_inputs, recording_features
+from forcevision.inference.stream import StreamingPredictor, recording_frame
 from forcevision.lit.module import ForceLitModule
-from forcevision.inference.stream import StreamingPredictor, main, recording_frame
 from forcevision.synth.generate import generate_recordings
 from tests.conftest import window_module_forces
 

@@ -197,9 +197,9 @@ def test_cli_pipeline_true_writes_the_sequential_forces(tmp_path, capsys) -> Non
 
     import lightning as L
 
+    from forcevision.cli.stream import main
     from forcevision.data.loading import load_recordings
     from forcevision.data.store import write_store
-    from forcevision.inference.stream import main
 
     rec = generate_recordings(n_recordings=1, frames=20, rgb_size=32, depth_size=24)[0]
     write_store(rec, tmp_path / "stores" / rec.name)

@@ -130,7 +130,7 @@ def test_optional_keys_and_added_components_are_accepted(compose, monkeypatch):
 
     check_composition(compose(["experiment=rpctcn_liver", "+data.margin=7", "+optim.momentum=0.8"]))
     check_composition(compose(["experiment=rpctcn_liver", "+trainer.gradient_clip_val=1.0"]))
-    check_composition(compose(["experiment=rpctcn_lite_causal_liver", "protocol=paper", "debug=fast"]))
+    check_composition(compose(["model=rpctcn_lite_causal", "protocol=paper", "debug=fast"]))
 
 
 # -- impossible compositions ----------------------------------------------------------------------------
@@ -146,7 +146,7 @@ def test_point_cloud_encoder_over_data_without_depth(tmp_path, compose, no_data)
 
     rec = tiny_recording(80, name="no-depth")
     rec.depth = np.zeros((80, 0, 0), np.uint16)  # an RGB-only recording
-    cfg = compose(["experiment=pc_tcn_liver", "debug=fast", f"data.root={_store(tmp_path, rec)}"])
+    cfg = compose(["model=pc_tcn", "debug=fast", f"data.root={_store(tmp_path, rec)}"])
     with pytest.raises(CompositionError) as err:
         assemble(cfg)
     text = str(err.value)
@@ -159,7 +159,7 @@ def test_state_encoder_over_data_without_robot_state(tmp_path, compose, no_data)
 
     cfg = compose(
         [
-            "experiment=state_tcn_liver",
+            "model=state_tcn",
             "debug=fast",
             f"data.root={_store(tmp_path, tiny_recording(80, 'cam'))}",
         ]
@@ -173,7 +173,7 @@ def test_state_encoder_over_data_without_robot_state(tmp_path, compose, no_data)
 def test_window_longer_than_every_recording(compose, no_data):
     from forcevision.runner.pipeline import assemble
 
-    cfg = compose(["experiment=pc_tcn_liver", "debug=fast", "data.synthetic.frames=12"])
+    cfg = compose(["model=pc_tcn", "debug=fast", "data.synthetic.frames=12"])
     with pytest.raises(CompositionError) as err:
         assemble(cfg)
     text = str(err.value)
@@ -185,7 +185,7 @@ def test_window_longer_than_every_recording(compose, no_data):
 def test_window_longer_than_a_split_block(compose, no_data):
     from forcevision.runner.pipeline import assemble
 
-    cfg = compose(["experiment=pc_tcn_liver", "debug=fast", "data.synthetic.frames=30"])
+    cfg = compose(["model=pc_tcn", "debug=fast", "data.synthetic.frames=30"])
     with pytest.raises(CompositionError) as err:
         assemble(cfg)
     text = str(err.value)
@@ -198,7 +198,7 @@ def test_window_longer_than_a_split_block(compose, no_data):
     check_composition(
         compose(
             [
-                "experiment=pc_tcn_liver",
+                "model=pc_tcn",
                 "debug=fast",
                 "data.synthetic.frames=30",
                 "model/temporal=single_frame",
@@ -210,8 +210,9 @@ def test_window_longer_than_a_split_block(compose, no_data):
 def test_causal_stream_of_a_centred_head_fails_before_any_frame(tmp_path, capsys, monkeypatch):
     import lightning as L
 
+    from forcevision.cli.stream import main
+    from forcevision.inference.stream import StreamingPredictor
     from forcevision.lit.module import ForceLitModule
-    from forcevision.inference.stream import StreamingPredictor, main
 
     rec = tiny_recording(24, name="live")
     module = ForceLitModule(
@@ -243,9 +244,9 @@ def test_causal_stream_of_a_centred_head_fails_before_any_frame(tmp_path, capsys
 
 
 def test_unknown_component_name_is_a_config_key_error(compose, no_data):
-    from forcevision.runner.pipeline import assemble
-    from forcevision.registry import UnknownComponentError
     from forcevision.config.keys import UnknownComponentNameError
+    from forcevision.registry import UnknownComponentError
+    from forcevision.runner.pipeline import assemble
 
     with pytest.raises(UnknownComponentNameError) as err:
         assemble(compose(["experiment=rpctcn_liver", "model.temporal.name=tcnn"]))

@@ -14,7 +14,7 @@ import torch
 from omegaconf import OmegaConf
 
 from forcevision.models import weights
-from forcevision.models.encoders import timm_backbone as tb
+from forcevision.models.encoders import timm_weights as tb
 from forcevision.models.weights import IncompatibleWeightsError, PretrainedWeightsUnavailable
 from forcevision.registry import ENCODERS, ComponentConfigError
 

@@ -5,13 +5,14 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 import torch
 
-from forcevision.runner import pipeline
-from forcevision.cli.eval import load_checkpoint
 from forcevision.evaluation.intervals import Conformal
+from forcevision.inference.checkpoint import load_checkpoint
 from forcevision.models.estimator import ForceEstimator
+from forcevision.runner import pipeline
 
 
 def test_uncertainty_heads_are_copies_of_the_head_and_leave_the_force_alone():
@@ -52,7 +53,7 @@ def test_a_run_calibrates_on_held_out_frames_writes_intervals_and_keeps_them_in_
     held_out = ["data.split.calibration=0.5", "data.synthetic.frames=300"] if calibrate_on == "calib" else []
     cfg = compose(
         [
-            "experiment=state_tcn_liver",
+            "model=state_tcn",
             "debug=fast",
             "trainer.fast_dev_run=false",
             "trainer.max_epochs=2",
@@ -80,8 +81,14 @@ def test_a_run_calibrates_on_held_out_frames_writes_intervals_and_keeps_them_in_
     with open(out / "predictions.csv") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0])[-2 - len(extra) :] == ["lower", "upper", *extra]
-    if extra:  # the head's σ follows the frame (a scale head stuck at its bound would give one value)
-        assert len({r["scale"] for r in rows}) > len(rows) // 2
+    if extra:  # the interval is ŷ ± q σ̂ with each frame's own σ̂ (a scale head stuck at its bound gives one σ̂)
+        scale = np.array([float(r["scale"]) for r in rows])
+        assert np.isfinite(scale).all() and (scale > 0).all() and len(np.unique(scale)) > 1
+        lower, upper = Conformal.from_dict(intervals).interval(
+            np.array([float(r["prediction"]) for r in rows]), scale=scale
+        )
+        for column, bound in (("lower", lower), ("upper", upper)):  # written rounded to 1e-6
+            np.testing.assert_allclose([float(r[column]) for r in rows], bound, rtol=0, atol=1e-6)
     inside = [
         float(r["lower"]) <= float(r["reference"]) <= float(r["upper"]) for r in rows if r["split"] == "test"
     ]
@@ -100,12 +107,12 @@ def test_a_run_calibrates_on_held_out_frames_writes_intervals_and_keeps_them_in_
 def test_stream_and_predict_give_the_checkpoints_interval(compose, tmp_path):
     """The calibration saved in the checkpoint reaches the streaming predictor and forcevision.cli.predict."""
     from forcevision.inference.backends import TorchBackend
-    from forcevision.cli.predict import window_predictions
+    from forcevision.inference.predict import window_predictions
     from forcevision.inference.stream import StreamingPredictor, recording_frame
 
     cfg = compose(
         [
-            "experiment=state_tcn_liver",
+            "model=state_tcn",
             "debug=fast",
             "trainer.fast_dev_run=false",
             "trainer.max_epochs=1",

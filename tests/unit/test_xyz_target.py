@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from forcevision.runner import pipeline
-from forcevision.cli.eval import load_checkpoint
-from forcevision.models.estimator import ForceEstimator
-from forcevision.synth.physics import lateral_drag
 from forcevision.evaluation.vector_metrics import angle_errors_deg, vector_report
+from forcevision.inference.checkpoint import load_checkpoint
+from forcevision.models.estimator import ForceEstimator
+from forcevision.runner import pipeline
+from forcevision.synth.physics import lateral_drag
 
 
 def test_angle_errors_of_known_vectors():
@@ -74,7 +74,7 @@ def test_xyz_adds_one_head_per_tangential_axis_and_leaves_the_z_head_alone():
 def test_an_xyz_run_reports_axes_magnitude_angle_beside_baselines_and_round_trips(compose, capsys):
     cfg = compose(
         [
-            "experiment=state_tcn_liver",
+            "model=state_tcn",
             "debug=fast",
             "trainer.fast_dev_run=false",
             "trainer.max_epochs=3",
@@ -103,7 +103,7 @@ def test_an_xyz_run_reports_axes_magnitude_angle_beside_baselines_and_round_trip
 
 
 def test_xyz_needs_staged_training(compose):
-    cfg = compose(["experiment=state_tcn_liver", "debug=fast", "model.target=xyz", "train_mode=end_to_end"])
+    cfg = compose(["model=state_tcn", "debug=fast", "model.target=xyz", "train_mode=end_to_end"])
     with pytest.raises(ValueError, match="model.target=xyz needs train_mode=staged"):
         pipeline.run(cfg)
 
@@ -113,14 +113,14 @@ def test_eval_and_predict_of_an_xyz_checkpoint_agree_on_the_tangential_forces(tm
     """A 3-axis checkpoint: forcevision.cli.eval scores x, y, z from it, and predict's sequence pass writes the
     same x and y forces (force_x_n, force_y_n) as eval's per-window predictions, within 1e-5 N."""
     from forcevision.cli import eval as fv_eval
-    from forcevision.data.store import write_store
     from forcevision.cli.predict import run as predict_run
-    from forcevision.synth.generate import generate_recordings
     from forcevision.cli.train import run as train_run
+    from forcevision.data.store import write_store
+    from forcevision.synth.generate import generate_recordings
     from tests.conftest import compose_train
 
     train = [
-        "experiment=rgb_tcn_liver",
+        "model=rgb_tcn",
         "model/encoder@model.encoders.rgb=resnet18",
         "debug=fast",
         "trainer.fast_dev_run=false",
