@@ -9,4 +9,4 @@ job:
 # test MAE, % of max and r as mean ± std over its jobs, the baselines, and the intervals' coverage and width
 callbacks:
   results_table:
-    _target_: forcevision.cli.ablation.ResultsTable
+    _target_: forcevision.runner.ablation.ResultsTable

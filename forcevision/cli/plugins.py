@@ -12,26 +12,9 @@ from collections.abc import Sequence
 
 from omegaconf import DictConfig
 
-from forcevision.registry import discovery
 from forcevision.config.app import quoted, run_app
-from forcevision.registry import REGISTRIES
-
-
-def listing() -> dict[str, list[dict[str, str]]]:
-    """Components per registry: name, config group, origin (module and distribution), signature."""
-    discovery.ensure_discovered()
-    out: dict[str, list[dict[str, str]]] = {}
-    for key, registry in REGISTRIES.items():
-        out[key] = [
-            {
-                "name": e.name,
-                "group": registry.group,
-                "origin": e.owner,
-                "signature": e.signature(registry.injected),
-            }
-            for e in registry.entries()
-        ]
-    return out
+from forcevision.registry import REGISTRIES, discovery
+from forcevision.registry.listing import component_listing
 
 
 def print_tables(data: dict[str, list[dict[str, str]]], failed: dict[str, str]) -> None:
@@ -57,7 +40,7 @@ def print_tables(data: dict[str, list[dict[str, str]]], failed: dict[str, str]) 
 def run(cfg: DictConfig) -> int:
     """Hydra task: discover (``plugins.dirs`` too), then print the listing as tables or as JSON."""
     discovery.discover(plugin_dirs=[str(d) for d in cfg.plugins.dirs or []])
-    data, failed = listing(), discovery.failed_plugins()
+    data, failed = component_listing(), discovery.failed_plugins()
     if cfg.json:
         print(json.dumps({"components": data, "failed_plugins": failed}, indent=2))
     else:

@@ -12,10 +12,10 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from forcevision.data.store import write_store
 from forcevision.config.app import run_app
-from forcevision.utils.progress import quiet_mode
+from forcevision.data.store import write_store
 from forcevision.synth.generate import generate_recordings
+from forcevision.utils.progress import quiet_mode
 
 
 def run(cfg: DictConfig) -> int:

@@ -10,18 +10,31 @@ little-endian PLY 1.0 (float x, y, z; uchar red, green, blue), written to a temp
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 
 from forcevision.data.frames import PointCloudSpec, frame_inputs
 from forcevision.data.geometry import depth_to_points, valid_points_mask
+from forcevision.data.loading import load_recordings
 from forcevision.data.recording import Recording
 from forcevision.utils.outputs import disk_full_names, sibling_tempfile
+from forcevision.utils.progress import progress_bar
 
-__all__ = ["CLOUDS", "PlyError", "export_ply", "frame_cloud", "has_depth", "read_ply", "write_ply"]
+__all__ = [
+    "CLOUDS",
+    "PlyError",
+    "export_clouds",
+    "export_ply",
+    "frame_cloud",
+    "frame_list",
+    "has_depth",
+    "read_ply",
+    "write_ply",
+]
 
 CLOUDS = ("encoder", "full")
 #: PLY scalar type names (both spellings) → little-endian numpy dtypes
@@ -202,4 +215,54 @@ def export_ply(
         paths.append(write_ply(path, pts, col, comments))
         if callable(progress):
             progress(1)
+    return paths
+
+
+def frame_list(frames: Any) -> list[int] | None:
+    """``frames=`` as a list of indices: null → None (every frame), one index, or a list of them."""
+    if frames is None:
+        return None
+    items = frames if isinstance(frames, list | tuple) else [frames]
+    if not items or any(isinstance(f, bool) or not isinstance(f, int) for f in items):
+        raise ValueError(f"frames: expected a frame index or a list of them (e.g. [0,10]), got {frames!r}")
+    return [int(f) for f in items]
+
+
+def export_clouds(
+    source: str | Path,
+    out: str | Path,
+    *,
+    frames: Any = None,
+    recording: str | None = None,
+    cloud: str = "encoder",
+    points: Mapping[str, Any] | None = None,
+    show: bool = True,
+) -> list[Path]:
+    """Write one PLY per frame of every recording in ``source`` (a store, a gao2018 folder, or a folder of
+    them; ``recording`` picks one) into ``out``; the paths written."""
+    if cloud not in CLOUDS:
+        raise ValueError(f"cloud: must be one of {', '.join(CLOUDS)}, got '{cloud}'")
+    wanted = frame_list(frames)
+    spec = PointCloudSpec.from_config(points)
+    recordings = load_recordings({"root": str(source), "format": "auto"})
+    if recording is not None:
+        names = [r.name for r in recordings]
+        if recording not in names:
+            raise ValueError(
+                f"recording: '{recording}' is not in source '{source}'; it holds {', '.join(names)}"
+            )
+        recordings = [recordings[names.index(recording)]]
+    for rec in recordings:  # refuse before writing anything
+        if not has_depth(rec):
+            raise ValueError(
+                f"source: recording '{rec.name}' has no depth frames (an RGB-only recording, e.g. ingested "
+                "with format=video_csv): there is no point cloud to export"
+            )
+        if wanted is not None and (bad := [f for f in wanted if not 0 <= f < len(rec)]):
+            raise ValueError(f"frames: {bad} out of range 0..{len(rec) - 1} of recording '{rec.name}'")
+    total = sum(len(r) if wanted is None else len(wanted) for r in recordings)
+    paths: list[Path] = []
+    with progress_bar(total, "writing PLY files", enabled=show) as bar:
+        for rec in recordings:
+            paths += export_ply(rec, wanted, out, cloud, spec, progress=bar)
     return paths

@@ -76,7 +76,7 @@ def check_ordering(
 ) -> dict[str, Any]:
     """Pick RPC-TCN among ``roles.both`` by mean val MAE, then the three claims on the test means.
 
-    ``*_rows`` are :func:`forcevision.cli.ablation.summarise` rows of the same sweep. A model the sweep lacks in
+    ``*_rows`` are :func:`forcevision.runner.ablation.summarise` rows of the same sweep. A model the sweep lacks in
     either split is a clear error naming it.
     """
     test, val = _by_model(test_rows), _by_model(val_rows)

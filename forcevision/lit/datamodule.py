@@ -16,12 +16,12 @@ from forcevision.data.deformation import REST_IMAGE_INPUTS, fit_rest_depths
 from forcevision.data.features import uses_rest_depth
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.loading import load_recordings
+from forcevision.data.numerics import apply_policy, check_on_nan, feature_faults, recording_faults
 from forcevision.data.quality import handle_depth_glitches
 from forcevision.data.recording import Recording
 from forcevision.data.splits import CALIBRATION_SPLIT, split_recordings
 from forcevision.data.windows import WindowSpec
 from forcevision.lit.sampling import EpochShuffle, loader_generator
-from forcevision.data.numerics import apply_policy, check_on_nan, feature_faults, recording_faults
 
 SPLITS = ("train", "val", CALIBRATION_SPLIT, "test")
 #: batch keys computed from the depth stream (a depth glitch reaches them)

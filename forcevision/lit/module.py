@@ -6,8 +6,7 @@ Its hyper-parameters are plain component configs plus data statistics, so
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import lightning as L
@@ -15,11 +14,20 @@ import torch
 from torch import Tensor, nn
 from torchmetrics import MeanMetric
 
-from forcevision.lit.bootstrap import block_bootstrap_counts, check_member_bootstrap
-from forcevision.evaluation.metrics import ForceMetrics, inverse_bin_weights, summarise
-from forcevision.models.estimator import ForceEstimator
 from forcevision.data.numerics import NumericalFaultError, check_on_nan
+from forcevision.evaluation.metrics import ForceMetrics, inverse_bin_weights, summarise
+from forcevision.lit.bootstrap import block_bootstrap_counts, check_member_bootstrap
+from forcevision.lit.losses import (
+    LOSS_WEIGHTINGS,
+    LOSSES,
+    bounded_log_scale,
+    check_loss_config,
+    sample_weights,
+    uncertainty_loss,
+)
+from forcevision.lit.optim import build_optimizers
 from forcevision.lit.targets import TargetStatistics
+from forcevision.models.estimator import ForceEstimator
 
 __all__ = [
     "EVAL_SPLITS",
@@ -30,9 +38,6 @@ __all__ = [
     "sample_weights",
 ]
 
-LOSSES = {"mse": nn.MSELoss, "l1": nn.L1Loss, "huber": nn.HuberLoss}
-#: values of ``ForceLitModule(loss_weighting=...)``
-LOSS_WEIGHTINGS = ("none", "magnitude", "inverse_bin")
 EVAL_SPLITS = ("val", "test")
 #: what a checkpoint records about how its model was built and fed (read back by forcevision.cli.eval)
 PROVENANCE_DEFAULTS: dict[str, Any] = {
@@ -42,39 +47,6 @@ PROVENANCE_DEFAULTS: dict[str, Any] = {
     "extract_precision": "32",
 }
 PROVENANCE_KEYS = tuple(PROVENANCE_DEFAULTS)
-
-
-def bounded_log_scale(raw: Tensor, bound: float = 7.0) -> Tensor:
-    """log σ (normalised units) from a head's raw output, smoothly within ±``bound``: a hard clamp would stop
-    the gradient, and a scale head pushed past it by early large residuals would never come back."""
-    return bound * torch.tanh(raw / bound)
-
-
-def sample_weights(
-    force: Tensor,
-    weighting: str,
-    scale: float = 20.0,
-    bin_width: float = 20.0,
-    bin_weights: Tensor | Sequence[float] | None = None,
-) -> Tensor:
-    """Per-sample loss weights from the reference force in newtons (any shape; same shape out).
-
-    ``none``: ones; ``magnitude``: ``1 + |F| / scale``; ``inverse_bin``: ``bin_weights[i]`` for the
-    ``|F|`` bin ``i = floor(|F| / bin_width)``, the last bin open-ended (see
-    :func:`forcevision.evaluation.metrics.inverse_bin_weights`).
-    """
-    magnitude = force.detach().abs().float()
-    if weighting == "none":
-        return torch.ones_like(magnitude)
-    if weighting == "magnitude":
-        return 1.0 + magnitude / float(scale)
-    if weighting == "inverse_bin":
-        if bin_weights is None:
-            raise ValueError("loss_weighting='inverse_bin' needs bin_weights")
-        table = torch.as_tensor(bin_weights, dtype=magnitude.dtype, device=magnitude.device)
-        idx = torch.floor(magnitude / float(bin_width)).long().clamp(0, table.numel() - 1)
-        return table[idx]
-    raise ValueError(f"loss_weighting: unknown value '{weighting}'; valid: {', '.join(LOSS_WEIGHTINGS)}")
 
 
 class ForceLitModule(L.LightningModule):
@@ -137,29 +109,8 @@ class ForceLitModule(L.LightningModule):
                 "bootstrap_seed": int(bootstrap_seed),
             }
         )
-        if loss not in LOSSES:
-            raise ValueError(f"loss: unknown loss '{loss}'; valid: {', '.join(LOSSES)}")
-        if loss_weighting not in LOSS_WEIGHTINGS:
-            raise ValueError(
-                f"loss_weighting: unknown value '{loss_weighting}'; valid: {', '.join(LOSS_WEIGHTINGS)}"
-            )
-        scale = float(loss_weight_scale)
-        if loss_weighting == "magnitude" and (not math.isfinite(scale) or scale <= 0):
-            raise ValueError(
-                f"loss_weight_scale must be a positive number of newtons, got {loss_weight_scale!r}"
-            )
+        scale = check_loss_config(loss, loss_weighting, loss_weight_scale, stats.bin_weights)
         bin_weights = stats.bin_weights
-        if loss_weighting == "inverse_bin":
-            if not bin_weights:
-                raise ValueError(
-                    "loss_weighting='inverse_bin' needs targets.bin_weights (one weight per |force| bin of "
-                    "width bin_width from 0; compute them with "
-                    "forcevision.evaluation.metrics.inverse_bin_weights(train_forces, bin_width))"
-                )
-            if any(not math.isfinite(w) or w <= 0 for w in bin_weights):
-                raise ValueError(
-                    f"targets.bin_weights must be positive finite numbers, got {list(bin_weights)}"
-                )
         self.targets = stats
         self.estimator = estimator if estimator is not None else ForceEstimator(**model)
         self.loss_fn = LOSSES[loss]()
@@ -321,15 +272,7 @@ class ForceLitModule(L.LightningModule):
     def _uncertainty_loss(self, pred_n: Tensor, target_n: Tensor, extra: Mapping[str, Tensor]) -> Tensor:
         """Gaussian NLL of the target around the (detached) force output with the predicted log σ, or the
         pinball loss of the two quantile outputs; normalised units. The force head's training is unchanged."""
-        if self.estimator.uncertainty == "gaussian":
-            log_scale = bounded_log_scale(extra["log_scale"].reshape(target_n.shape))
-            z = (target_n - pred_n.reshape(target_n.shape)) * torch.exp(-log_scale)
-            return (log_scale + 0.5 * z * z).mean()
-        total = target_n.new_zeros(())
-        for key, level in zip(("lower", "upper"), self.estimator.quantiles, strict=True):
-            diff = target_n - extra[key].reshape(target_n.shape)
-            total = total + torch.maximum(level * diff, (level - 1.0) * diff).mean()
-        return total
+        return uncertainty_loss(self.estimator.uncertainty, self.estimator.quantiles, pred_n, target_n, extra)
 
     def interval(
         self, force: Tensor, extra: Mapping[str, Tensor] | None = None
@@ -493,28 +436,7 @@ class ForceLitModule(L.LightningModule):
 
     # -- optimisation -------------------------------------------------------------------------
     def configure_optimizers(self) -> Any:
-        optim = dict(self.hparams.optim or {})
-        name = optim.get("name", "adam")
+        """The optimiser (and schedule) of ``optim``: :func:`forcevision.lit.optim.build_optimizers`."""
+        max_epochs = max(int(self.trainer.max_epochs or 1), 1) if self._trainer else 1
         params = [p for p in self.parameters() if p.requires_grad]
-        lr, wd = float(optim.get("lr", 1e-3)), float(optim.get("weight_decay", 0.0))
-        if name == "adam":
-            opt = torch.optim.Adam(params, lr=lr, weight_decay=wd)
-        elif name == "adamw":
-            opt = torch.optim.AdamW(params, lr=lr, weight_decay=wd)
-        elif name == "sgd":
-            opt = torch.optim.SGD(params, lr=lr, weight_decay=wd, momentum=float(optim.get("momentum", 0.9)))
-        else:
-            raise ValueError(f"optim.name: unknown optimiser '{name}'; valid: adam, adamw, sgd")
-        scheduler = optim.get("scheduler", "none")
-        if scheduler in (None, "none"):
-            return opt
-        if scheduler == "cosine":
-            max_epochs = max(int(self.trainer.max_epochs or 1), 1) if self._trainer else 1
-            sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max_epochs)
-        elif scheduler == "step":
-            sched = torch.optim.lr_scheduler.StepLR(
-                opt, step_size=int(optim.get("step_size", 1000)), gamma=float(optim.get("gamma", 0.1))
-            )
-        else:
-            raise ValueError(f"optim.scheduler: unknown scheduler '{scheduler}'; valid: none, cosine, step")
-        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
+        return build_optimizers(self.hparams.optim, params, max_epochs=max_epochs)

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from forcevision.data.ingest import ingest
 from forcevision.data.loading import load_recordings
 from forcevision.data.store import open_store
-from forcevision.cli.ingest import ingest
 
 SAMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "gao2018-liver-1-1"
 if not SAMPLE.is_dir():

@@ -75,10 +75,10 @@ def test_train_entry_fails_before_composing(monkeypatch, capsys, no_data):
     from forcevision.cli import train
 
     monkeypatch.setattr(sys, "argv", ["forcevision", "experiment=rpctcn_liver", "model.temporal.windw=9"])
-    with pytest.raises(SystemExit) as exit_:
-        train.main()
-    assert "train failed: model.temporal.windw: unknown key" in str(exit_.value.code)
-    assert "did you mean model.temporal.window?" in str(exit_.value.code)
+    assert train.main() == 1  # the exit code of the app (run_app), as every other app's
+    err = capsys.readouterr().err
+    assert "train failed: model.temporal.windw: unknown key" in err
+    assert "did you mean model.temporal.window?" in err
 
 
 def test_hydra_apps_report_a_typo_with_suggestions(monkeypatch, capsys, tmp_path):
