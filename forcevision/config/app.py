@@ -20,6 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 from forcevision.config.help import register_help_resolver, usage
 from forcevision.registry import UnknownComponentError
 from forcevision.utils.paths import config_dir
+from forcevision.utils.warning_filters import quiet_known_warnings
 
 __all__ = [
     "REPORTED_ERRORS",
@@ -132,6 +133,7 @@ def run_app(
     from omegaconf.errors import OmegaConfBaseException
 
     register_help_resolver()
+    quiet_known_warnings()  # notices that leave the user nothing to do (utils/warning_filters.py)
     reported = (*errors, HydraException, OmegaConfBaseException)
     outcome = {"code": 0}
 

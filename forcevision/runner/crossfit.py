@@ -59,6 +59,7 @@ from forcevision.models.weights import set_frozen
 from forcevision.runner.composition import check_intervals, no_calib_split
 from forcevision.utils.outputs import run_output_dir, write_predictions
 from forcevision.utils.safety import safe_load
+from forcevision.utils.warning_filters import in_memory_batches
 
 __all__ = [
     "OUT_OF_FOLD_CSV",
@@ -198,7 +199,8 @@ def _out_of_fold(
         num_nodes=1,
     )
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
-    trainer.fit(fresh, datamodule=fit_dm)
+    with in_memory_batches(fit_dm.features is not None):
+        trainer.fit(fresh, datamodule=fit_dm)
     best = getattr(trainer.checkpoint_callback, "best_model_path", "") if trainer.checkpoint_callback else ""
     if best:
         fresh.load_state_dict(safe_load(best, map_location=fresh.device)["state_dict"])

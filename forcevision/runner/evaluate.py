@@ -13,6 +13,7 @@ from forcevision.evaluation.vector_metrics import vector_report
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
 from forcevision.runner.report import prediction_rows
+from forcevision.utils.warning_filters import in_memory_batches
 
 __all__ = ["evaluate", "evaluation_trainer"]
 
@@ -52,7 +53,8 @@ def evaluate(
             "DistributedSampler would pad the splits with duplicates); use evaluation_trainer()"
         )
     module.eval_splits = dm.eval_splits
-    trainer.test(module, dataloaders=dm.test_dataloader(), verbose=False)
+    with in_memory_batches(dm.features is not None):
+        trainer.test(module, dataloaders=dm.test_dataloader(), verbose=False)
     results = {}
     for split, chunks in module.eval_predictions.items():
         _check_scored_once(split, chunks, dm.splits[split])

@@ -25,6 +25,7 @@ from forcevision.utils.outputs import atomic_write_text, run_output_dir
 from forcevision.utils.progress import quiet_mode, training_callbacks
 from forcevision.utils.runtime import keep_freed_memory
 from forcevision.utils.safety import check_targets, safe_load
+from forcevision.utils.warning_filters import in_memory_batches
 
 __all__ = ["CONFIG_ERRORS", "RunParts", "assemble", "objective", "run"]
 
@@ -89,7 +90,8 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
     )
     if resume is not None:
         print(f"resuming from {resume}")
-    trainer.fit(module, datamodule=dm, ckpt_path=resume, weights_only=True if resume else None)
+    with in_memory_batches(dm.features is not None):
+        trainer.fit(module, datamodule=dm, ckpt_path=resume, weights_only=True if resume else None)
     leave_process_group(trainer)  # multi-process fit: the ranks part here, so each window is scored once
     if not trainer.is_global_zero:  # rank 0 alone evaluates, on one device, and writes the outputs
         return {}

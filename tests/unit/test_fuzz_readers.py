@@ -692,3 +692,21 @@ def test_rosbag_reader(tmp_path: Path, data) -> None:
         return
     event("read ok")
     check_recording(rec)
+
+
+def test_rosbag_reader_names_the_bag_for_a_bad_depth_encoding(tmp_path: Path) -> None:
+    """The case the fuzzer found on an AVX2 machine's examples: a depth message whose encoding is
+    ``06UC1`` (one byte of ``16UC1`` mutated) is refused with the bag's path, the topic and the message."""
+    pytest.importorskip("rosbags")
+    from forcevision.data.formats.rosbag import RosbagFormatError, read_rosbag
+    from tests.unit.test_rosbag import TOPICS, write_ros1
+
+    good = tmp_path / "good.bag"
+    write_ros1(good)
+    raw = good.read_bytes()
+    assert b"16UC1" in raw
+    bad = tmp_path / "bad_06UC1.bag"
+    bad.write_bytes(raw.replace(b"16UC1", b"06UC1"))
+    with pytest.raises(RosbagFormatError) as err:
+        read_rosbag(bad, topics=TOPICS, on_error="raise")
+    assert str(bad) in str(err.value) and "06UC1" in str(err.value)

@@ -81,7 +81,7 @@ def test_a_run_calibrates_on_held_out_frames_writes_intervals_and_keeps_them_in_
     with open(out / "predictions.csv") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0])[-2 - len(extra) :] == ["lower", "upper", *extra]
-    if extra:  # the interval is ŷ ± q σ̂ with each frame's own σ̂ (a scale head stuck at its bound gives one σ̂)
+    if extra:  # ŷ ± q σ̂ with each frame's own σ̂ (a scale head stuck at its bound would give one σ̂)
         scale = np.array([float(r["scale"]) for r in rows])
         assert np.isfinite(scale).all() and (scale > 0).all() and len(np.unique(scale)) > 1
         lower, upper = Conformal.from_dict(intervals).interval(

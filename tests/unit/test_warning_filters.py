@@ -65,9 +65,7 @@ def test_lightnings_tip_is_dropped_and_its_other_info_kept(caplog: pytest.LogCap
     try:
         with warnings.catch_warnings(), caplog.at_level(logging.INFO, logger=log.name):
             quiet_known_warnings()
-            log.info(
-                "💡 Tip: For seamless cloud logging, try installing [litlogger](https://pypi.org/project/litlogger/)"
-            )
+            log.info("💡 Tip: For seamless cloud logging, try installing [litlogger](https://pypi.org/…)")
             log.info("GPU available: False, used: False")
     finally:
         log.filters[:] = before

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Callable, Iterator, Mapping
@@ -10,16 +11,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
-from forcevision.data.formats.folder import FolderFormatError, Progress, synced_recording
+from forcevision.data.formats.folder import Progress, synced_recording
+from forcevision.data.formats.rosbag_messages import (
+    COMPRESSED,
+    IMAGE,
+    RosbagFormatError,
+    decode_depth,
+    decode_rgb,
+    stamp_ns,
+)
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.sync import METHODS, SyncError, synchronise
 
 #: message types accepted per stream (ROS 1 names are normalised to these by rosbags)
-IMAGE = "sensor_msgs/msg/Image"
-COMPRESSED = "sensor_msgs/msg/CompressedImage"
 WRENCH = "geometry_msgs/msg/WrenchStamped"
 CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 TOPIC_TYPES = {
@@ -29,15 +35,24 @@ TOPIC_TYPES = {
     "camera_info": (CAMERA_INFO,),
 }
 REQUIRED_TOPICS = ("rgb", "depth", "force")
-RGB_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8")
-DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
 STAMPS = ("header", "bag")
 ROS2_STORAGE_SUFFIXES = (".db3", ".mcap")
 DEPTH_SCALE = 0.001  # depth is stored in millimetres whatever the bag's encoding
 
 
-class RosbagFormatError(FolderFormatError):
-    """A bag is unreadable or lacks what ingest needs; the message names the file (and topic)."""
+def _names_the_bag(read: Callable[..., Recording]) -> Callable[..., Recording]:
+    """``read(source, **options)`` whose every RosbagFormatError names ``source`` (prefixed once)."""
+
+    @functools.wraps(read)
+    def wrapper(source: str | Path, **options: Any) -> Recording:
+        try:
+            return read(Path(source), **options)
+        except RosbagFormatError as exc:
+            if exc.bag is not None:
+                raise
+            raise RosbagFormatError(f"bag {source}: {exc}", Path(source)) from None
+
+    return wrapper
 
 
 @dataclass
@@ -55,19 +70,19 @@ def _bag_path(source: Path) -> Path:
     if source.is_dir():
         if not (source / "metadata.yaml").is_file():
             raise RosbagFormatError(
-                f"{source} is a folder without metadata.yaml, so not a ROS 2 bag (ROS 1 bags are .bag files)"
+                "a folder without metadata.yaml, so not a ROS 2 bag (ROS 1 bags are .bag files)"
             )
         return source
     if source.suffix.lower() in ROS2_STORAGE_SUFFIXES and (source.parent / "metadata.yaml").is_file():
         return source.parent
     if source.suffix != ".bag":
-        raise RosbagFormatError(f"{source}: expected a ROS 1 .bag file or a ROS 2 bag folder (metadata.yaml)")
+        raise RosbagFormatError("expected a ROS 1 .bag file or a ROS 2 bag folder (metadata.yaml)")
     return source
 
 
 @contextmanager
 def _open(bag: Path) -> Iterator[Any]:
-    """An open AnyReader of ``bag``; any error while reading it is re-raised as RosbagFormatError naming it.
+    """An open AnyReader of ``bag``; a foreign error while reading it becomes a RosbagFormatError naming it.
 
     Damaged bags surface as many exception types (rosbags' reader errors, apsw/sqlite, struct, Unicode,
     KeyError, AssertionError…), so everything but this module's own errors is caught; only bag reading
@@ -86,7 +101,7 @@ def _open(bag: Path) -> Iterator[Any]:
         text = " ".join(str(exc).split())
         text = text if len(text) <= 200 else text[:200] + "…"
         raise RosbagFormatError(
-            f"cannot read bag {bag}: {type(exc).__name__}: {text} (truncated or corrupt?)"
+            f"cannot read bag {bag}: {type(exc).__name__}: {text} (truncated or corrupt?)", bag
         ) from None
 
 
@@ -97,17 +112,17 @@ def _topic_list(reader: Any) -> str:
     )
 
 
-def _connections(reader: Any, path: Path, key: str, topic: str) -> list[Any]:
+def _connections(reader: Any, key: str, topic: str) -> list[Any]:
     """The connections of ``topic``, checked to exist and to carry an accepted message type."""
     conns = [c for c in reader.connections if c.topic == topic]
     if not conns:
         raise RosbagFormatError(
-            f"bag {path} has no topic '{topic}' (topics.{key}); its topics: {_topic_list(reader) or 'none'}"
+            f"no topic '{topic}' (topics.{key}); its topics: {_topic_list(reader) or 'none'}"
         )
     types = sorted({c.msgtype for c in conns})
     if len(types) != 1 or types[0] not in TOPIC_TYPES[key]:
         raise RosbagFormatError(
-            f"bag {path}: topic '{topic}' (topics.{key}) has type {', '.join(types)}; "
+            f"topic '{topic}' (topics.{key}) has type {', '.join(types)}; "
             f"expected {' or '.join(TOPIC_TYPES[key])}"
         )
     return conns
@@ -118,29 +133,23 @@ def conns_of(reader: Any, conns: Mapping[str, list[Any]]) -> dict[str, list[Any]
     return {k: [c for c in reader.connections if c.topic == cs[0].topic] for k, cs in conns.items()}
 
 
-def _stamp_ns(msg: Any) -> int:
-    """A message's header.stamp in ns."""
-    s = msg.header.stamp
-    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
-
-
-def _scan(reader: Any, path: Path, conns: Mapping[str, list[Any]], stamp: str) -> dict[str, _Stream]:
+def _scan(reader: Any, conns: Mapping[str, list[Any]], stamp: str) -> dict[str, _Stream]:
     """First pass: the stamps of every rgb/depth/force message and the force values (images not decoded)."""
     streams = {k: _Stream(c[0].topic, c[0].msgtype) for k, c in conns.items()}
     by_id = {id(c): k for k, cs in conns.items() for c in cs}
     for conn, bag_t, raw in reader.messages(connections=[c for cs in conns.values() for c in cs]):
         key = by_id[id(conn)]
         msg = reader.deserialize(raw, conn.msgtype)
-        streams[key].stamps.append(_stamp_ns(msg) if stamp == "header" else int(bag_t))
+        streams[key].stamps.append(stamp_ns(msg) if stamp == "header" else int(bag_t))
         if key == "force":
             f = msg.wrench.force
             streams[key].values.append((float(f.x), float(f.y), float(f.z)))
     for key, s in streams.items():
         if not s.stamps:
-            raise RosbagFormatError(f"bag {path}: topic '{s.topic}' (topics.{key}) has no messages")
+            raise RosbagFormatError(f"topic '{s.topic}' (topics.{key}) has no messages")
         if stamp == "header" and not any(s.stamps):
             raise RosbagFormatError(
-                f"bag {path}: topic '{s.topic}' (topics.{key}) has all-zero header stamps; use stamp=bag"
+                f"topic '{s.topic}' (topics.{key}) has all-zero header stamps; use stamp=bag"
             )
     return streams
 
@@ -170,54 +179,6 @@ def pair_frames(rgb_t: np.ndarray, depth_t: np.ndarray, tolerance_ns: int) -> tu
     rgb_idx = np.asarray(sorted(best.values()), dtype=np.int64)
     depth_idx = np.asarray([int(match[i]) for i in rgb_idx], dtype=np.int64)
     return rgb_idx, depth_idx
-
-
-def _rows(msg: Any, bpp: int, topic: str, i: int) -> np.ndarray:
-    """The pixel bytes of an Image message as uint8 [h, w*bpp], honouring ``step``."""
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    data = np.frombuffer(memoryview(msg.data), dtype=np.uint8)
-    if h * w == 0 or step < w * bpp or data.size < h * step:
-        raise RosbagFormatError(
-            f"topic '{topic}' message {i}: {data.size} bytes do not hold {h}x{w} pixels "
-            f"({msg.encoding}, step {step})"
-        )
-    return data[: h * step].reshape(h, step)[:, : w * bpp]
-
-
-def decode_rgb(msg: Any, msgtype: str, topic: str, i: int) -> np.ndarray:
-    """An Image (rgb8/bgr8/rgba8/bgra8) or CompressedImage message as RGB uint8 [H,W,3]."""
-    if msgtype == COMPRESSED:
-        img = cv2.imdecode(np.frombuffer(memoryview(msg.data), np.uint8), cv2.IMREAD_COLOR)
-        if img is None:
-            raise RosbagFormatError(f"topic '{topic}' message {i}: cannot decode {msg.format!r} image")
-        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    enc = str(msg.encoding)
-    if enc not in RGB_ENCODINGS:
-        raise RosbagFormatError(
-            f"topic '{topic}' message {i}: encoding '{enc}' is not a colour encoding ({', '.join(RGB_ENCODINGS)})"
-        )
-    ch = 4 if enc.endswith("a8") else 3
-    img = _rows(msg, ch, topic, i).reshape(int(msg.height), int(msg.width), ch)[..., :3]
-    return np.ascontiguousarray(img[..., ::-1] if enc.startswith("bgr") else img)
-
-
-def decode_depth(msg: Any, topic: str, i: int) -> np.ndarray:
-    """A depth Image as uint16 mm [h,w]: 16UC1/mono16 as is, 32FC1 metres rounded to mm (NaN/≤0/too far → 0)."""
-    enc = str(msg.encoding)
-    if enc not in DEPTH_ENCODINGS:
-        raise RosbagFormatError(
-            f"topic '{topic}' message {i}: encoding '{enc}' is not a depth encoding ({', '.join(DEPTH_ENCODINGS)})"
-        )
-    h, w = int(msg.height), int(msg.width)
-    bpp = 4 if enc == "32FC1" else 2
-    order = ">" if msg.is_bigendian else "<"
-    raw = np.ascontiguousarray(_rows(msg, bpp, topic, i))
-    if enc != "32FC1":
-        return raw.view(f"{order}u2").reshape(h, w).astype(np.uint16)
-    m = raw.view(f"{order}f4").reshape(h, w).astype(np.float64)
-    mm = np.round(np.nan_to_num(m, nan=0.0, posinf=0.0, neginf=0.0) * 1000.0)
-    mm[(mm <= 0) | (mm > np.iinfo(np.uint16).max)] = 0
-    return mm.astype(np.uint16)
 
 
 def _decode(
@@ -255,7 +216,7 @@ def _decode(
     return out
 
 
-def _camera_info(reader: Any, conns: list[Any], path: Path) -> tuple[Intrinsics, tuple[int, int]]:
+def _camera_info(reader: Any, conns: list[Any]) -> tuple[Intrinsics, tuple[int, int]]:
     """Intrinsics and (height, width) from the first CameraInfo message (K row-major: fx 0 cx 0 fy cy …)."""
     for conn, _, raw in reader.messages(connections=conns):
         msg = reader.deserialize(raw, conn.msgtype)
@@ -263,10 +224,10 @@ def _camera_info(reader: Any, conns: list[Any], path: Path) -> tuple[Intrinsics,
         fx, cx, fy, cy = (float(k[j]) for j in (0, 2, 4, 5))
         if not (fx > 0 and fy > 0 and all(math.isfinite(v) for v in (fx, fy, cx, cy))):
             raise RosbagFormatError(
-                f"bag {path}: topic '{conn.topic}' has an uncalibrated K {k.tolist()} (fx, fy must be > 0)"
+                f"topic '{conn.topic}' has an uncalibrated K {k.tolist()} (fx, fy must be > 0)"
             )
         return Intrinsics(fx, fy, cx, cy), (int(msg.height), int(msg.width))
-    raise RosbagFormatError(f"bag {path}: topic '{conns[0].topic}' (topics.camera_info) has no messages")
+    raise RosbagFormatError(f"topic '{conns[0].topic}' (topics.camera_info) has no messages")
 
 
 def _camera_json(path: Path) -> Intrinsics:
@@ -303,6 +264,7 @@ def camera_json_paths(bag: Path) -> list[Path]:
     return ([bag / "camera.json"] if bag.is_dir() else []) + [bag.parent / "camera.json"]
 
 
+@_names_the_bag
 def read_rosbag(
     source: str | Path,
     *,
@@ -318,7 +280,8 @@ def read_rosbag(
     """Read a ROS 1/2 bag: pair rgb↔depth by nearest stamp, sync force, decode only the kept frames.
 
     ``topics`` maps rgb, depth, force (and optionally camera_info) to topic names. ``stamp=header`` uses each
-    message's header.stamp, ``stamp=bag`` the bag receive time (for all topics alike).
+    message's header.stamp, ``stamp=bag`` the bag receive time (for all topics alike). Every error is a
+    RosbagFormatError that names ``source`` (and the topic where one is at fault).
     """
     try:
         import rosbags.highlevel  # noqa: F401
@@ -328,7 +291,7 @@ def read_rosbag(
         ) from None
     source = Path(source)
     if not source.exists():
-        raise RosbagFormatError(f"missing bag {source}")
+        raise RosbagFormatError("no such file or folder")
     bag = _bag_path(source)
     topics = dict(topics or {})
     unknown = sorted(set(topics) - set(TOPIC_TYPES))
@@ -345,20 +308,20 @@ def read_rosbag(
     if method not in METHODS or not tol_ms > 0:
         raise RosbagFormatError(f"sync: method must be one of {', '.join(METHODS)} and tolerance_ms > 0")
     with _open(bag) as reader:
-        conns = {k: _connections(reader, bag, k, str(topics[k])) for k in REQUIRED_TOPICS}
+        conns = {k: _connections(reader, k, str(topics[k])) for k in REQUIRED_TOPICS}
         info_conns = (
-            _connections(reader, bag, "camera_info", str(topics["camera_info"]))
+            _connections(reader, "camera_info", str(topics["camera_info"]))
             if topics.get("camera_info")
             else None
         )
-        streams = _scan(reader, bag, conns, stamp)
-        info = _camera_info(reader, info_conns, bag) if info_conns is not None else None
+        streams = _scan(reader, conns, stamp)
+        info = _camera_info(reader, info_conns) if info_conns is not None else None
         cams = sorted(n for n, t in reader.topics.items() if t.msgtype == CAMERA_INFO)
     rgb_t, depth_t = np.asarray(streams["rgb"].stamps), np.asarray(streams["depth"].stamps)
     rgb_idx, depth_idx = pair_frames(rgb_t, depth_t, int(round(tol_ms * 1e6)))
     if len(rgb_idx) == 0:
         raise RosbagFormatError(
-            f"bag {bag}: no rgb frame of '{streams['rgb'].topic}' has a depth frame of "
+            f"no rgb frame of '{streams['rgb'].topic}' has a depth frame of "
             f"'{streams['depth'].topic}' within {tol_ms} ms (rgb stamps {rgb_t.min()}..{rgb_t.max()}, "
             f"depth stamps {depth_t.min()}..{depth_t.max()} ns)"
         )
@@ -373,8 +336,8 @@ def read_rosbag(
             tolerance_ms=tol_ms,
             on_error=on_error,
             rebias=rebias,
-            frame_label=f"{bag} '{streams['rgb'].topic}' paired frames",
-            force_label=f"{bag} '{force.topic}' messages",
+            frame_label=f"'{streams['rgb'].topic}' paired frames",
+            force_label=f"'{force.topic}' messages",
         )
     except SyncError as exc:
         raise RosbagFormatError(str(exc)) from None
@@ -388,7 +351,7 @@ def read_rosbag(
         found = [p for p in places if p.is_file()]
         if not found:
             raise RosbagFormatError(
-                f"bag {bag}: no intrinsics; give topics.camera_info=TOPIC (CameraInfo topics in the bag: "
+                f"no intrinsics; give topics.camera_info=TOPIC (CameraInfo topics in the bag: "
                 f"{', '.join(cams) or 'none'}), intrinsics.fx/fy/cx/cy=…, or a camera.json at "
                 f"{' or '.join(str(p) for p in places)}"
             )
@@ -406,7 +369,7 @@ def read_rosbag(
     rgb, depth = images["rgb"], images["depth"]
     if info_hw is not None and all(info_hw) and info_hw != depth.shape[1:]:
         raise RosbagFormatError(
-            f"bag {bag}: CameraInfo '{topics['camera_info']}' is for {info_hw[0]}x{info_hw[1]} images but the "
+            f"CameraInfo '{topics['camera_info']}' is for {info_hw[0]}x{info_hw[1]} images but the "
             f"depth frames are {depth.shape[1]}x{depth.shape[2]} (intrinsics must describe the depth grid)"
         )
     res.report.notes.append(
