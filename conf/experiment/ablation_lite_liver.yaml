@@ -2,10 +2,11 @@
 # Table 1 of the paper with a pretrained image backbone offline (EfficientNet-Lite0 in the image slot) on the synthetic liver benchmark: single-frame RGB, RGB-TCN, PC-TCN and RPC-TCN
 # × seeds, one multirun; at its end results.md / results.csv / mae_against_epoch.png land in the sweep dir.
 #   python -m forcevision ablation sweep=ablation_lite_liver    (one data.margin for every job, from the heads it trains)
+#   python -m forcevision ablation sweep=ablation_lite_liver -- data=synthetic_phantom    (the phantom's table)
 defaults:
   - override /data: synthetic_liver
 
-task_name: ablation_lite_liver
+task_name: ablation_lite_${oc.select:data.synthetic.preset,custom}   # the sweep folder names the specimen
 encoder_seed: 0      # one random backbone for every seed (as pretrained weights would be): seeds vary the head
 
 hydra:

@@ -1,7 +1,7 @@
 # @package _global_
-# the main job's composition (make run, on the liver): contact_tcn as a deep ensemble of five (fusion, head)
-# pairs over the same indentation features, each its own initial weights and loss; the force is their mean.
-# On the synthetic liver it is more accurate and far steadier over seeds than one member (docs/results.md).
+# The main job's composition (make run), on the synthetic liver: contact_tcn as a deep ensemble of five
+# (fusion, head) pairs over the same indentation features, each its own initial weights and loss; the force
+# is their mean. Another specimen: data=synthetic_phantom (runs land in outputs/contact_tcn_ensemble_phantom/…).
 defaults:
   - override /data: synthetic_liver
   - override /model: contact_tcn
@@ -9,4 +9,4 @@ defaults:
 model:
   members: 5
 
-task_name: contact_tcn_ensemble_liver
+task_name: contact_tcn_ensemble_${oc.select:data.synthetic.preset,custom}   # the run folder names the specimen

@@ -6,10 +6,11 @@
 # (model=single_frame_rgb,rgb_tcn,...) give the paper's image sizes back: data.synthetic.rgb_size=224
 # data.synthetic.depth_size=151 (the small sizes below are for the state models, which read no image).
 #   python -m forcevision ablation sweep=hysteresis_liver    (one data.margin for every job, from the heads it trains)
+#   python -m forcevision ablation sweep=hysteresis_liver -- data=synthetic_phantom    (the phantom's)
 defaults:
   - override /data: synthetic_liver
 
-task_name: hysteresis_liver
+task_name: hysteresis_${oc.select:data.synthetic.preset,custom}   # the sweep folder names the specimen
 encoder_seed: 0      # one random backbone for every seed (image models): seeds vary the head
 
 # A larger draw of the same benchmark (same generator, preset and settings; 12 × 600 frames): the default

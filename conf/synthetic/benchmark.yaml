@@ -3,7 +3,7 @@
 # for training); synth.yaml at its top level (python -m forcevision synth writes stores).
 preset: liver        # liver (soft, viscoelastic, wet) | phantom (stiffer, nearly elastic, matte)
 n_recordings: 6      # recording i: viewpoint views[i % len(views)], instruments alternate
-frames: 400          # per recording, 30 fps; 6 x 400 keeps `make run` within 10 minutes
+frames: 400          # per recording, 30 fps
 seed: 0              # fixes everything: the same seed gives byte-identical data
 rgb_size: 224        # RGB frames are rgb_size x rgb_size
 depth_size: 151      # depth maps are depth_size x depth_size (uint16 mm, 0 = invalid)

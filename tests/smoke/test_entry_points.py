@@ -81,7 +81,7 @@ def test_a_two_trial_sweep_gets_validation_mae_back(tmp_path):
     proc = _forcevision(
         [
             "-m",
-            "experiment=state_tcn_liver",
+            "model=state_tcn",
             "debug=fast",
             "logger=none",
             "trainer.fast_dev_run=false",

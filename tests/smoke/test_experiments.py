@@ -11,7 +11,10 @@ from omegaconf import OmegaConf
 from forcevision.cli.train import run
 
 EXPERIMENT_DIR = Path(__file__).resolve().parents[2] / "conf" / "experiment"
-EXPERIMENTS = sorted(p.stem for p in EXPERIMENT_DIR.glob("*.yaml"))
+#: every experiment file, the top level's and explore/'s (selected as experiment=explore/<name>)
+EXPERIMENTS = sorted(
+    p.relative_to(EXPERIMENT_DIR).with_suffix("").as_posix() for p in EXPERIMENT_DIR.rglob("*.yaml")
+)
 SPLIT_KEYS = {"mae", "rmse", "percent_of_max", "pearson_r", "per_bin", "n"}
 
 
@@ -24,15 +27,54 @@ def sweep_params(experiment: str) -> dict[str, list[str]]:
     return {str(k): [v.strip() for v in str(vals).split(",")] for k, vals in params.items()}
 
 
+def experiment_model(experiment: str) -> str:
+    """The model option an experiment file chooses (``override /model: …``; train.yaml's rpctcn without one)."""
+    node = OmegaConf.to_container(OmegaConf.load(EXPERIMENT_DIR / f"{experiment}.yaml"))
+    for entry in node.get("defaults") or []:
+        if isinstance(entry, dict) and "override /model" in entry:
+            return str(entry["override /model"])
+    return "rpctcn"
+
+
 SWEEPS = [e for e in EXPERIMENTS if sweep_params(e)]
-# a sweep's jobs are the single-run compositions, each run by its own experiment here: in the default suite
-# every job of a sweep is composed and checked (fast), its fast_dev_run is in the slow suite
+# a sweep's jobs are single-run compositions: in the default suite every job of a sweep is composed and
+# checked (fast) and each of its models runs once (by an experiment that chooses it, else as model=<name>);
+# the sweep's own fast_dev_run is in the slow suite
 RUNS = [pytest.param(e, marks=pytest.mark.slow) if e in SWEEPS else e for e in EXPERIMENTS]
+SWEEP_MODELS = sorted(
+    {m for e in SWEEPS for m in sweep_params(e)["model"]}
+    - {experiment_model(e) for e in EXPERIMENTS if e not in SWEEPS}
+)
+
+
+#: the names users type from the paper and the README
+NAMED_STUDIES = {
+    "rpctcn_liver", "rpctcn_phantom", "rpctcn_lite_liver", "contact_tcn_ensemble_liver", "contact_tcn_liver",
+    "change_dh_tcn_lite_liver", "change_tcn_lite_liver", "dh_tcn_liver", "ablation_liver", "ablation_lite_liver",
+    "ablation_lite_change_liver", "hysteresis_liver", "calibration_liver",
+}  # fmt: skip
 
 
 def test_there_are_experiments():
-    assert {"rpctcn_liver", "rgb_tcn_liver", "pc_tcn_liver", "single_frame_rgb_liver"} <= set(EXPERIMENTS)
-    assert {e.replace("_liver", "_phantom") for e in EXPERIMENTS if e.endswith("_liver")} <= set(EXPERIMENTS)
+    top = {e for e in EXPERIMENTS if "/" not in e}
+    assert top >= NAMED_STUDIES and len(top) <= 14
+    # the paper's single-modality models are model options (an experiment only restating model= is not one)
+    assert not {"rgb_tcn_liver", "pc_tcn_liver", "single_frame_rgb_liver"} & set(EXPERIMENTS)
+    assert {"rgb_tcn", "pc_tcn", "single_frame_rgb"} <= {
+        p.stem for p in (EXPERIMENT_DIR.parent / "model").glob("*.yaml")
+    }
+    # no phantom twins: the specimen is data=
+    assert not [e for e in EXPERIMENTS if e.endswith("_phantom") and e != "rpctcn_phantom"]
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_experiment_takes_the_phantom_into_its_own_folder(experiment, compose):
+    """``experiment=<name> data=synthetic_phantom``: the phantom preset, and a run folder apart from the liver's."""
+    liver = compose([f"experiment={experiment}", "data=synthetic_liver", "debug=fast"])
+    phantom = compose([f"experiment={experiment}", "data=synthetic_phantom", "debug=fast"])
+    assert (liver.data.synthetic.preset, phantom.data.synthetic.preset) == ("liver", "phantom")
+    assert phantom.task_name.endswith("_phantom") and liver.task_name.endswith("_liver")
+    assert liver.task_name.removesuffix("_liver") == phantom.task_name.removesuffix("_phantom")
 
 
 @pytest.mark.parametrize("experiment", SWEEPS)
@@ -50,7 +92,16 @@ def test_every_model_of_a_sweep_composes_and_passes_the_checks(experiment, compo
 
 @pytest.mark.parametrize("experiment", RUNS)
 def test_experiment_fast_dev_run(experiment, compose, tmp_path):
-    cfg = compose([f"experiment={experiment}", "debug=fast", "logger=csv"])
+    check_fast_dev_run(compose([f"experiment={experiment}", "debug=fast", "logger=csv"]), tmp_path)
+
+
+@pytest.mark.parametrize("model", SWEEP_MODELS)
+def test_model_of_a_sweep_fast_dev_run(model, compose, tmp_path):
+    check_fast_dev_run(compose([f"model={model}", "debug=fast", "logger=csv"]), tmp_path)
+
+
+def check_fast_dev_run(cfg, tmp_path) -> None:
+    """One fast_dev_run: metrics.json, predictions.csv and config.yaml as every run writes them."""
     assert cfg.trainer.accelerator == "cpu" and cfg.trainer.fast_dev_run
     metrics = run(cfg)
     out = tmp_path / "run"

@@ -74,12 +74,12 @@ def test_each_component_yaml_is_a_valid_component_config(path):
 
 
 def test_the_encoder_is_an_option_of_a_builtin_experiment_as_its_yaml_says(compose_train):
-    """`experiment=pc_tcn_liver model/encoder@model.encoders.points=dgcnn`: the plugin's YAML, as written
+    """`model=pc_tcn model/encoder@model.encoders.points=dgcnn`: the plugin's YAML, as written
     (not merged with the auto-generated node of the same name, which Hydra would do with a warning)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         cfg = compose_train(
-            ["experiment=pc_tcn_liver", "model/encoder@model.encoders.points=dgcnn", "debug=fast"]
+            ["model=pc_tcn", "model/encoder@model.encoders.points=dgcnn", "debug=fast"]
         )
     assert not [w for w in caught if "ConfigStore schema" in str(w.message)]
     written = OmegaConf.to_container(OmegaConf.load(CONF / "model" / "encoder" / "dgcnn.yaml"))

@@ -91,7 +91,7 @@ def test_the_tutorials_commands_name_this_package():
     cmds = commands()
     assert "pip install -e plugins/forcevision-setnets" in cmds
     assert (
-        "python -m forcevision experiment=pc_tcn_liver model/encoder@model.encoders.points=dgcnn debug=fast"
+        "python -m forcevision model=pc_tcn model/encoder@model.encoders.points=dgcnn debug=fast"
         in cmds
     )
     for cmd in cmds:

@@ -1,7 +1,0 @@
-# @package _global_
-# change_dh_tcn_lite on the built-in synthetic phantom benchmark (RPC-TCN with both slots against the rest state).
-defaults:
-  - override /data: synthetic_phantom
-  - override /model: change_dh_tcn_lite
-
-task_name: change_dh_tcn_lite_phantom

@@ -1,7 +1,0 @@
-# @package _global_
-# dh_tcn on the built-in synthetic phantom benchmark: the depth slot as a histogram of depth − rest depth.
-defaults:
-  - override /data: synthetic_phantom
-  - override /model: dh_tcn
-
-task_name: dh_tcn_phantom

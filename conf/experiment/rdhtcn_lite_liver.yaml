@@ -1,7 +1,0 @@
-# @package _global_
-# rdhtcn_lite on the built-in synthetic liver benchmark: EfficientNet-Lite0 ⊕ histogram of depth − rest depth → TCN.
-defaults:
-  - override /data: synthetic_liver
-  - override /model: rdhtcn_lite
-
-task_name: rdhtcn_lite_liver

@@ -1,7 +1,0 @@
-# @package _global_
-# single_frame_state on the built-in synthetic liver benchmark: the robot state (tool-tip position) alone, no images.
-defaults:
-  - override /data: synthetic_liver
-  - override /model: single_frame_state
-
-task_name: single_frame_state_liver
