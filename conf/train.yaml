@@ -86,7 +86,7 @@ model:               # (the model group fills encoders, fusion, temporal)
   # weights and its own loss; the force is their mean (streaming and export see one model). Staged runs only.
   members: 1
 
-intervals:           # split-conformal prediction intervals, calibrated on the val split (forcevision/intervals.py)
+intervals:           # split-conformal prediction intervals, calibrated on the val split (forcevision/evaluation/intervals.py)
   coverage: 0.9      # nominal share of frames inside; null → none. Wraps any head: ŷ ± q, or scaled by its σ
                      # (uncertainty=gaussian), or around its quantiles (uncertainty=quantile)
   scale: mondrian    # a point head's interval: mondrian (ŷ ± q_bin: one threshold per bin of |ŷ|, so the
@@ -94,7 +94,7 @@ intervals:           # split-conformal prediction intervals, calibrated on the v
                      # | magnitude (ŷ ± q (1 + |ŷ| / s0), s0 = the training forces' std: errors grow with the
                      # force) | none (ŷ ± q)
   bins: null         # mondrian: |ŷ| bin edges (N); null → one edge, the rest / contact split of the
-                     # training forces (Otsu on log(1 + |F|), forcevision/intervals.py: otsu_edge)
+                     # training forces (Otsu on log(1 + |F|), forcevision/evaluation/intervals.py: otsu_edge)
   calibrate_on: val  # val: the val split. Where val also picks the checkpoint and stops training (the
                      # default callbacks), its residuals are the smallest of the epochs' and the intervals a
                      # little optimistic; experiment=calibration_liver selects nothing on val instead
@@ -105,13 +105,13 @@ intervals:           # split-conformal prediction intervals, calibrated on the v
                      # runs only; folds + 1 head trainings; forcevision/runner/crossfit.py)
   folds: 5           # crossfit: blocks per recording (>= 2)
 
-alarm:               # excess-force alarms evaluated as events (forcevision/alarms.py; metrics.json: alarm)
+alarm:               # excess-force alarms evaluated as events (forcevision/evaluation/alarms.py; metrics.json: alarm)
   threshold: 20.0    # newtons on |F|, or a fraction of the training max as "0.3max"
   min_frames: 2      # a predicted excess must last this many frames to raise an alarm (debounce)
   merge_gap: 2       # predicted episodes at most this many frames apart are one alarm
   tolerance: 0       # frames an alarm may precede or follow a true episode and still count as its detection
 
-report:              # errors by condition (forcevision/breakdown.py; metrics.json: breakdown)
+report:              # errors by condition (forcevision/evaluation/breakdown.py; metrics.json: breakdown)
   conditions: [view, specimen, tool]   # recording meta keys to break down by (those whose value varies)
   contact_n: 2.0     # |F| below this is rest; above it a frame is loading (|F| rising) or unloading
   phase_frames: 2    # frames each side for the rising/falling test

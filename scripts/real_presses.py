@@ -24,8 +24,8 @@ from hydra import compose, initialize_config_dir
 from forcevision.config.components import register_component_configs, to_container
 from forcevision.data.deformation import deformation_inputs, fit_rest_depths
 from forcevision.data.quality import handle_depth_glitches
-from forcevision.runner.finetune import per_frame_targets
 from forcevision.lit.datamodule import ForceDataModule
+from forcevision.runner.finetune import per_frame_targets
 from forcevision.utils.paths import config_dir
 
 SPLITS = ("train", "val", "test")

@@ -17,10 +17,10 @@ from hydra import compose, initialize_config_dir
 
 from forcevision.config.components import register_component_configs, to_container
 from forcevision.data.deformation import deformation_inputs, fit_rest_depths
-from forcevision.runner.finetune import per_frame_targets
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.models.encoders.deformation_histogram import DeformationHistogramEncoder
 from forcevision.models.encoders.timm_backbone import create_backbone
+from forcevision.runner.finetune import per_frame_targets
 from forcevision.utils.paths import config_dir
 
 SPLITS = ("train", "val", "test")

@@ -21,7 +21,7 @@ from forcevision.runner.ablation_sweep import run, split_argv
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point (Hydra, ``conf/ablation.yaml``); ``argv`` defaults to ``sys.argv[1:]``; the exit code."""
     own, train = split_argv(sys.argv[1:] if argv is None else argv)
-    return run_app("ablation", lambda cfg: run(cfg, train), own)
+    return run_app("ablation", lambda cfg: run(cfg, train), own, components=True)
 
 
 if __name__ == "__main__":

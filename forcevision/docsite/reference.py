@@ -10,9 +10,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from forcevision.registry import discovery
+from forcevision.registry import REGISTRIES, discovery
 from forcevision.utils.paths import config_dir
-from forcevision.registry import REGISTRIES
 
 __all__ = ["PAGES", "configuration_reference", "experiments_reference", "main", "pages"]
 
@@ -73,7 +72,7 @@ def configuration_reference(conf: Path | None = None) -> str:
         "# Configuration reference",
         "",
         "Generated from the registries and `conf/` when the site is built "
-        "(`forcevision/reference.py`); `python -m forcevision plugins` prints the same component listing.",
+        "(`forcevision/docsite/reference.py`); `python -m forcevision plugins` prints the same component listing.",
         "",
         "## Components",
         "",
@@ -128,11 +127,14 @@ def experiments_reference(conf: Path | None = None) -> str:
         "| experiment | what |",
         "| --- | --- |",
     ]
-    files = sorted((conf / "experiment").glob("*.yaml"))
-    out += [f"| `{p.stem}` | {_cell(_header_comment(p))} |" for p in files]
+    root = conf / "experiment"
+    # the named studies first, then the exploratory ones (experiment=explore/<name>)
+    files = sorted(root.rglob("*.yaml"), key=lambda p: (len(p.relative_to(root).parts), p.as_posix()))
+    names = {p: p.relative_to(root).with_suffix("").as_posix() for p in files}
+    out += [f"| `{names[p]}` | {_cell(_header_comment(p))} |" for p in files]
     out.append("")
     for path in files:
-        out += [f"## {path.stem}", "", "```yaml", path.read_text(encoding="utf-8").rstrip(), "```", ""]
+        out += [f"## {names[path]}", "", "```yaml", path.read_text(encoding="utf-8").rstrip(), "```", ""]
     return "\n".join(out) + "\n"
 
 

@@ -17,7 +17,7 @@ ceil((n + 1)(1 - alpha)) / n empirical quantile of the scores. It wraps any head
   Romano et al. 2019), interval [lo - q, hi + q].
 
 The calibration set is the validation split (with ``intervals.calibrate_on=crossfit`` pooled with the
-training split's out-of-fold residuals, forcevision/crossfit.py), never test. Frames of a video are not
+training split's out-of-fold residuals, forcevision/runner/crossfit.py), never test. Frames of a video are not
 exchangeable (a blocked split moves in time), so the guarantee is approximate there; the coverage actually
 reached on the test split is what we report.
 """
@@ -278,7 +278,7 @@ def calibrate_rows(
 ) -> tuple[Conformal | None, dict[str, dict[str, Any]]]:
     """Calibrate on the ``calibration_split`` rows of prediction rows (split, reference, prediction and,
     where the head gives them, scale or lower/upper) pooled with the ``extra`` calibration rows (cross-fitted
-    out-of-fold predictions, forcevision/crossfit.py), with ``magnitude_n`` or ``bin_edges`` as in
+    out-of-fold predictions, forcevision/runner/crossfit.py), with ``magnitude_n`` or ``bin_edges`` as in
     :meth:`Conformal.fit`; write ``lower``/``upper`` into every row of ``rows``;
     return the calibration and each split's coverage and width, per |F| bin of ``bin_width`` N too where
     given (None and {} when there is nothing to calibrate on)."""

@@ -55,7 +55,7 @@ def window_predictions(
     if not frames:
         return {"frame": np.zeros(0, np.int64), "force": np.zeros(0, np.float32)}
     out = {"frame": np.concatenate(frames), "force": np.concatenate(forces)}
-    if bounds:  # the checkpoint's calibrated interval (forcevision/intervals.py)
+    if bounds:  # the checkpoint's calibrated interval (forcevision/evaluation/intervals.py)
         out["lower"] = np.concatenate([b[0] for b in bounds])
         out["upper"] = np.concatenate([b[1] for b in bounds])
     if axes:

@@ -47,7 +47,7 @@ class ForceDataModule(L.LightningDataModule):
     training split's target frames; without training frames (``data.split=all``, evaluating a
     checkpoint) it must be given: the checkpoint's training value.
 
-    ``on_nan`` (``stop`` | ``skip``, forcevision/numerics.py): what a NaN or Inf in a frame, target or
+    ``on_nan`` (``stop`` | ``skip``, forcevision/data/numerics.py): what a NaN or Inf in a frame, target or
     cached feature that a window reads does: raise, naming the recording and frame, or drop those windows
     (counted in ``numerical_faults``).
     """

@@ -121,7 +121,7 @@ class ForceLitModule(L.LightningModule):
         self.member_bootstrap = check_member_bootstrap(member_bootstrap, self.estimator.members)
         self.bootstrap_seed = int(bootstrap_seed)
         self.skipped_steps = 0  # training steps skipped for a non-finite loss (on_nan=skip)
-        #: the split-conformal interval calibration (forcevision/intervals.py), fitted on val after training
+        #: the split-conformal interval calibration (forcevision/evaluation/intervals.py), fitted on val after training
         #: and saved with the checkpoint, so predict and stream give the same intervals
         self.calibration: dict[str, Any] | None = None
         self.register_buffer(

@@ -1,6 +1,6 @@
 """Cross-fitted (CV+ style) conformal calibration over blocked folds of the training split (issue 14).
 
-Split-conformal calibration on the val split alone (forcevision/intervals.py) rests on the few hundred
+Split-conformal calibration on the val split alone (forcevision/evaluation/intervals.py) rests on the few hundred
 autocorrelated frames of the few presses that a blocked val block holds, so the threshold, and with it the
 test coverage, moves with the seed. ``intervals.calibrate_on=crossfit`` adds the training frames as
 calibration frames without scoring a model on frames it learnt from:

@@ -65,7 +65,7 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 def _run(cfg: DictConfig) -> dict[str, Any]:
     started = time.perf_counter()
     check_targets(cfg)  # every _target_ (trainer, callbacks, loggers) allow-listed before anything runs
-    keep_freed_memory()  # no page-fault storm from re-mapped activations (forcevision/runtime.py)
+    keep_freed_memory()  # no page-fault storm from re-mapped activations (forcevision/utils/runtime.py)
     out_dir = run_output_dir(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     resume = resume_checkpoint(cfg, out_dir)

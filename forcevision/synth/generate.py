@@ -14,7 +14,6 @@ from dataclasses import replace
 import numpy as np
 
 from forcevision.data.recording import Recording
-from forcevision.utils.progress import progress_bar
 from forcevision.synth.physics import (
     hertz_force,
     lateral_drag,
@@ -38,6 +37,7 @@ from forcevision.synth.render import (
     tool_patch,
     view_pose,
 )
+from forcevision.utils.progress import progress_bar
 
 FPS = 30.0
 REST_FRACTION = 0.1  # share of frames at rest before the first press (the real sample rests 27%: ~190 of 700)

@@ -96,7 +96,7 @@ def write_metrics(path: str | os.PathLike[str], metrics: Mapping[str, Any]) -> P
 
 
 PREDICTION_COLUMNS = ("split", "recording", "frame", "t", "reference", "prediction")
-#: written after those when the rows carry them: the calibrated interval (forcevision/intervals.py), then
+#: written after those when the rows carry them: the calibrated interval (forcevision/evaluation/intervals.py), then
 #: what the head gave before calibration (σ of a Gaussian head, or its raw quantiles)
 INTERVAL_COLUMNS = ("lower", "upper", "scale", "lower_raw", "upper_raw")
 #: written after those when the rows carry them (model.target=xyz): the x and y forces, reference and predicted

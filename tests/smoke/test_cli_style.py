@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 import pytest
 
-from forcevision.config.app import logging_restored
 from forcevision.cli.plugins import main as plugins_main
+from forcevision.config.app import logging_restored
 
 REPO = Path(__file__).resolve().parents[2]
 

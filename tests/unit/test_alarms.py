@@ -7,7 +7,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from forcevision.evaluation.alarms import AlarmSpec, Episode, alarm_report, episodes, match_episodes, resolve_threshold
+from forcevision.evaluation.alarms import (
+    AlarmSpec,
+    Episode,
+    alarm_report,
+    episodes,
+    match_episodes,
+    resolve_threshold,
+)
 from tests.conftest import fuzz
 
 SPEC = AlarmSpec(threshold=20.0, min_frames=2, merge_gap=2)

@@ -237,7 +237,8 @@ def test_the_wait_is_set_by_an_environment_variable(monkeypatch):
 
 # -- evaluation scores each window once --------------------------------------------------------------------
 def test_evaluation_scores_every_test_window_exactly_once(compose):
-    from forcevision.runner.pipeline import _check_scored_once, assemble, evaluate, evaluation_trainer
+    from forcevision.runner.assemble import assemble
+    from forcevision.runner.evaluate import _check_scored_once, evaluate, evaluation_trainer
 
     cfg = compose([*TINY[:5], "trainer.fast_dev_run=false"])  # the slow test's data: 5 val, 9 test windows
     parts = assemble(cfg)

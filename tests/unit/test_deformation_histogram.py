@@ -8,13 +8,13 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from forcevision.registry.discovery import discover
 from forcevision.models.encoders.deformation_histogram import (
     DEFAULT_CENTRES_MM,
     DeformationHistogramEncoder,
     soft_histogram,
 )
 from forcevision.registry import ENCODERS
+from forcevision.registry.discovery import discover
 
 
 def deformation(mm: np.ndarray, valid: np.ndarray | None = None) -> torch.Tensor:

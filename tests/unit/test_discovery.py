@@ -12,8 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from forcevision.registry import discovery
-from forcevision.registry import ENCODERS, UnknownComponentError
+from forcevision.registry import ENCODERS, UnknownComponentError, discovery
 
 REPO = Path(__file__).resolve().parents[2]
 

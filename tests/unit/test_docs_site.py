@@ -41,8 +41,7 @@ def _nav_pages(nav: list) -> list[str]:
 def test_site_builds_strict_with_generated_reference(tmp_path):
     done = _build(ROOT / "mkdocs.yml", tmp_path / "site")
     assert done.returncode == 0, done.stderr[-4000:]
-    from forcevision.registry import discovery
-    from forcevision.registry import REGISTRIES
+    from forcevision.registry import REGISTRIES, discovery
 
     discovery.ensure_discovered()
     reference = (tmp_path / "site" / "configuration.html").read_text()

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
+from forcevision.cli.train import run
 from forcevision.data.frames import PointCloudSpec
-from forcevision.runner.finetune import finetune_encoders, per_frame_targets
 from forcevision.models.encoders.state import StateEncoder
+from forcevision.runner.finetune import finetune_encoders, per_frame_targets
 from forcevision.runner.pipeline import assemble
 from forcevision.synth.generate import generate_recordings
-from forcevision.cli.train import run
 
 
 @pytest.fixture(scope="module")

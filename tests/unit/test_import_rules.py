@@ -20,7 +20,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("registry", "config", "utils", "user_plugins"),
 )
 #: old import paths kept for plugins and users: each root shim is the module it names (sys.modules alias)
-SHIMS = {"paths", "discovery", "validation"}
+SHIMS = {"paths", "discovery", "validation", "train"}
 MAX_LINES = 450
 MAX_ROOT_MODULES = 8
 

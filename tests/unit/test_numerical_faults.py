@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
+from forcevision.data.numerics import NumericalFaultError, nonfinite_rows
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
-from forcevision.data.numerics import NumericalFaultError, nonfinite_rows
 from tests.conftest import tiny_recording
 
 SPLIT = {"split": {"method": "blocked"}}

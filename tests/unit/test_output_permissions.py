@@ -9,8 +9,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-from forcevision.utils.outputs import atomic_write_text  # noqa: E402
 from forcevision.evaluation.plots import save  # noqa: E402
+from forcevision.utils.outputs import atomic_write_text  # noqa: E402
 
 
 def test_atomic_writes_honour_the_umask(tmp_path):

@@ -79,7 +79,7 @@ _MEDIA_CALLS = re.compile(
 
 
 def test_loggers_receive_only_force_plots_no_frames_or_videos():
-    """The one place that sends media to a logger is reporting.write_figures: matplotlib plots of forces and
+    """The one place that sends media to a logger is runner/report.py write_figures: matplotlib plots of forces and
     errors (no frame, no video). A new call site that sends frames or videos needs an explicit opt-in flag."""
     sites = {
         f"{path.relative_to(PACKAGE.parent)}:{n}: {m.group(0)}"
@@ -90,8 +90,8 @@ def test_loggers_receive_only_force_plots_no_frames_or_videos():
     assert {s.split(": ", 1)[1] for s in sites} == {".add_figure(", ".log_image(", ".log_table("}, sorted(
         sites
     )
-    assert all(s.startswith("forcevision/reporting.py:") for s in sites), sorted(sites)
-    text = (PACKAGE / "reporting.py").read_text()
+    assert all(s.startswith("forcevision/runner/report.py:") for s in sites), sorted(sites)
+    text = (PACKAGE / "runner" / "report.py").read_text()
     figures = text[text.index("def write_figures") : text.index("def write_outputs")]
     assert "plots." in figures and "rgb" not in figures and "video" not in figures
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
-from forcevision.runner import assemble, pipeline
 from forcevision.lit.datamodule import ForceDataModule
+from forcevision.runner import assemble, pipeline
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -21,9 +21,9 @@ from forcevision.data.features import FeatureCache, uses_rest_depth
 from forcevision.data.frames import PointCloudSpec, frame_inputs
 from forcevision.data.recording import Recording
 from forcevision.inference.backends import FrameConverter, TorchBackend
+from forcevision.inference.stream import StreamingPredictor, recording_frame
 from forcevision.lit.module import ForceLitModule
 from forcevision.registry import ENCODERS
-from forcevision.inference.stream import StreamingPredictor, recording_frame
 from forcevision.synth.generate import generate_recordings
 from tests.conftest import tiny_recording, window_module_forces
 

@@ -76,9 +76,9 @@ def test_optuna_search_is_a_seeded_tpe_minimisation_over_real_head_and_optimiser
     from hydra.types import RunMode
     from hydra.utils import instantiate
 
-    from forcevision.registry import TEMPORAL_HEADS
     from forcevision.config.keys import check_keys
     from forcevision.config.overrides import check_overrides
+    from forcevision.registry import TEMPORAL_HEADS
 
     cmd = ["experiment=contact_tcn_liver", "hparams_search=optuna"]
     check_overrides("train", ["-m", *cmd, "hydra.sweeper.n_trials=2"])  # the strict command-line check passes

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from forcevision.cli.synth import main
 from forcevision.data.loading import load_recordings
 from forcevision.data.store import write_store
-from forcevision.cli.synth import main
 from forcevision.synth.generate import generate_recordings, recording_plan
 
 
