@@ -28,7 +28,7 @@ run: install
 	$(PYTHON) -m forcevision experiment=contact_tcn_ensemble_liver
 
 test: install
-	$(PYTHON) -m pytest -q -m "not slow"
+	$(PYTHON) -m pytest -q -m "not slow" --durations=15
 
 test-slow: install
 	$(PYTHON) -m pytest -q -m slow

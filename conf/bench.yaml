@@ -1,5 +1,5 @@
 # usage: python -m forcevision bench [quick=true] [out=FILE.json] [docs=docs/performance.md] [key=value …]
-# One inference benchmark (issue 11): encode once per frame vs once per window, the sequence-level TCN,
+# One inference benchmark: encode once per frame vs once per window, the sequence-level TCN,
 # all-in streaming fps (lite0 + PointNet + causal TCN; the paper's VGG16 RPC-TCN), VGG16 against the bf16
 # matmul rate, ONNX agreement and latency. Side by side in one run: read the ratios, not the absolute times.
 source: ../shared/data/gao2018-liver-1-1   # gao2018 recording whose PNGs the streams decode; missing → synthetic (said)

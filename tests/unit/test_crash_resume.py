@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from forcevision.runner.pipeline import LAST_CHECKPOINT, resume_checkpoint
+from forcevision.runner.resume import LAST_CHECKPOINT, resume_checkpoint
 
 #: a small composition with shuffling and dropout (both need restoring for an identical resume)
 OVERRIDES = [

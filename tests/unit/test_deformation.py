@@ -90,7 +90,7 @@ def test_fit_rest_depths_reads_the_training_frames_or_else_all_frames():
 def test_data_module_fits_the_rest_depth_on_training_frames_only(compose):
     """Changing the test frames' depth leaves the rest depth (and so every training input) unchanged."""
     from forcevision.lit.datamodule import ForceDataModule
-    from forcevision.runner.pipeline import assemble
+    from forcevision.runner.assemble import assemble
 
     cfg = compose(["experiment=explore/deformation_tcn_liver", "debug=fast", "train_mode=end_to_end"])
     dm = assemble(cfg).datamodule
@@ -146,7 +146,7 @@ def test_points_carry_their_displacement_from_the_rest_depth():
 
 
 def test_pointnet_with_displacement_reads_four_channels_and_the_data_follow(compose):
-    from forcevision.runner.pipeline import assemble
+    from forcevision.runner.assemble import assemble
 
     enc = ENCODERS.build({"name": "pointnet", "displacement": True, "out_dim": 32}, config_key="x")
     assert enc.in_channels == 4 and enc.eval()(torch.randn(2, 128, 4)).shape == (2, 32)

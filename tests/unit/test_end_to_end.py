@@ -9,7 +9,7 @@ import torch
 
 from forcevision.data.clips import ClipDataset, collate_clips, consecutive_runs
 from forcevision.lit.datamodule import ForceDataModule
-from forcevision.runner.pipeline import assemble
+from forcevision.runner.assemble import assemble
 
 
 def test_consecutive_runs():

@@ -10,7 +10,7 @@ from forcevision.cli.train import run
 from forcevision.data.frames import PointCloudSpec
 from forcevision.models.encoders.state import StateEncoder
 from forcevision.runner.finetune import finetune_encoders, per_frame_targets
-from forcevision.runner.pipeline import assemble
+from forcevision.runner.assemble import assemble
 from forcevision.synth.generate import generate_recordings
 
 

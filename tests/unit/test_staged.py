@@ -6,7 +6,7 @@ import numpy as np
 from torch.nn.modules.module import register_module_forward_pre_hook
 
 from forcevision.models.base import Encoder
-from forcevision.runner.pipeline import assemble
+from forcevision.runner.assemble import assemble
 
 
 def test_staged_extraction_encodes_each_frame_once(compose):

@@ -117,7 +117,7 @@ def _experiment(tmp_path, body: str) -> list[str]:
     ],
 )
 def test_yaml_typo_fails_before_any_data(body, message, tmp_path, compose, no_data):
-    from forcevision.runner.pipeline import assemble
+    from forcevision.runner.assemble import assemble
 
     cfg = compose(_experiment(tmp_path, body))
     with pytest.raises(ConfigKeyError) as err:
@@ -142,7 +142,7 @@ def _store(tmp_path, rec):
 
 
 def test_point_cloud_encoder_over_data_without_depth(tmp_path, compose, no_data):
-    from forcevision.runner.pipeline import assemble
+    from forcevision.runner.assemble import assemble
 
     rec = tiny_recording(80, name="no-depth")
     rec.depth = np.zeros((80, 0, 0), np.uint16)  # an RGB-only recording
@@ -155,7 +155,7 @@ def test_point_cloud_encoder_over_data_without_depth(tmp_path, compose, no_data)
 
 
 def test_state_encoder_over_data_without_robot_state(tmp_path, compose, no_data):
-    from forcevision.runner.pipeline import assemble
+    from forcevision.runner.assemble import assemble
 
     cfg = compose(
         [
@@ -171,7 +171,7 @@ def test_state_encoder_over_data_without_robot_state(tmp_path, compose, no_data)
 
 
 def test_window_longer_than_every_recording(compose, no_data):
-    from forcevision.runner.pipeline import assemble
+    from forcevision.runner.assemble import assemble
 
     cfg = compose(["model=pc_tcn", "debug=fast", "data.synthetic.frames=12"])
     with pytest.raises(CompositionError) as err:
@@ -183,7 +183,7 @@ def test_window_longer_than_every_recording(compose, no_data):
 
 
 def test_window_longer_than_a_split_block(compose, no_data):
-    from forcevision.runner.pipeline import assemble
+    from forcevision.runner.assemble import assemble
 
     cfg = compose(["model=pc_tcn", "debug=fast", "data.synthetic.frames=30"])
     with pytest.raises(CompositionError) as err:
@@ -246,7 +246,7 @@ def test_causal_stream_of_a_centred_head_fails_before_any_frame(tmp_path, capsys
 def test_unknown_component_name_is_a_config_key_error(compose, no_data):
     from forcevision.config.keys import UnknownComponentNameError
     from forcevision.registry import UnknownComponentError
-    from forcevision.runner.pipeline import assemble
+    from forcevision.runner.assemble import assemble
 
     with pytest.raises(UnknownComponentNameError) as err:
         assemble(compose(["experiment=rpctcn_liver", "model.temporal.name=tcnn"]))
