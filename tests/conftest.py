@@ -19,6 +19,13 @@ LIVER_SAMPLE = SHARED / "data" / "gao2018-liver-1-1"
 os.environ.setdefault("FORCEVISION_OFFLINE", "1")
 # entry points run without hydra.run.dir (ingest, synth, ablation) write their run folders here, not in the cwd
 os.environ.setdefault("FORCEVISION_OUTPUTS", tempfile.mkdtemp(prefix="forcevision-test-outputs-"))
+# under pytest-xdist (make test: one worker per core) each worker computes on one thread, and so do the
+# processes it starts: two workers with a thread pool each would oversubscribe the cores
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    torch.set_num_threads(1)
 
 
 def compose_train(overrides: list[str], output_dir: Path, config_name: str = "train"):

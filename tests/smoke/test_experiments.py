@@ -40,7 +40,12 @@ SWEEPS = [e for e in EXPERIMENTS if sweep_params(e)]
 # a sweep's jobs are single-run compositions: in the default suite every job of a sweep is composed and
 # checked (fast) and each of its models runs once (by an experiment that chooses it, else as model=<name>);
 # the sweep's own fast_dev_run is in the slow suite
-RUNS = [pytest.param(e, marks=pytest.mark.slow) if e in SWEEPS else e for e in EXPERIMENTS]
+#: experiments that differ from another only by the data they choose: composed and checked above (the phantom
+#: test), their fast_dev_run would repeat the other's composition, so it is in the slow suite
+SAME_COMPOSITION = {"rpctcn_phantom": "rpctcn_liver"}
+RUNS = [
+    pytest.param(e, marks=pytest.mark.slow) if e in SWEEPS or e in SAME_COMPOSITION else e for e in EXPERIMENTS
+]
 SWEEP_MODELS = sorted(
     {m for e in SWEEPS for m in sweep_params(e)["model"]}
     - {experiment_model(e) for e in EXPERIMENTS if e not in SWEEPS}
@@ -53,6 +58,13 @@ NAMED_STUDIES = {
     "change_dh_tcn_lite_liver", "change_tcn_lite_liver", "dh_tcn_liver", "ablation_liver", "ablation_lite_liver",
     "ablation_lite_change_liver", "hysteresis_liver", "calibration_liver",
 }  # fmt: skip
+
+
+def test_an_experiment_left_to_the_slow_run_has_a_twin_of_the_same_composition(compose):
+    for experiment, twin in SAME_COMPOSITION.items():
+        ours, theirs = (compose([f"experiment={e}", "debug=fast"]) for e in (experiment, twin))
+        assert OmegaConf.to_container(ours.model) == OmegaConf.to_container(theirs.model), experiment
+        assert ours.data.synthetic.preset != theirs.data.synthetic.preset
 
 
 def test_there_are_experiments():

@@ -9,8 +9,8 @@ import torch
 from forcevision.cli.train import run
 from forcevision.data.frames import PointCloudSpec
 from forcevision.models.encoders.state import StateEncoder
-from forcevision.runner.finetune import finetune_encoders, per_frame_targets
 from forcevision.runner.assemble import assemble
+from forcevision.runner.finetune import finetune_encoders, per_frame_targets
 from forcevision.synth.generate import generate_recordings
 
 
