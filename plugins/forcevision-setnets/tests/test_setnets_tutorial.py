@@ -166,7 +166,7 @@ def _check_fit(proc: subprocess.CompletedProcess, run_dirs: list[Path]) -> None:
 
 
 def _check(cmd: str):
-    if "forcevision.plugins" in cmd:
+    if re.search(r"forcevision[ .]plugins\b", cmd):  # python -m forcevision plugins (or the old module form)
         return _check_listing
     return _check_composition if "--cfg job" in cmd else _check_fit
 
