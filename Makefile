@@ -4,7 +4,7 @@ PYTHON ?= python3
 PIP ?= $(PYTHON) -m pip
 STAMP := .cache/install.stamp
 
-.PHONY: install run test test-slow lint bench docs clean
+.PHONY: install run test test-avx2 test-slow lint bench docs clean
 
 # torch/torchvision first, pinned to the pair that installs from local files here (a CUDA build that
 # also runs on CPUs); then the package itself, editable, with the dev tools.
@@ -30,6 +30,12 @@ run: install
 
 test: install
 	$(PYTHON) -m pytest -q -m "not slow" -n auto --maxprocesses=8 --durations=15
+
+# the default suite as an AVX2-only CPU computes it (no AVX-512, no AMX: torch's kernels, oneDNN and MKL limited),
+# so a change that passes on one kind of CPU is checked on the other
+test-avx2: install
+	ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2 \
+	  $(PYTHON) -m pytest -q -m "not slow" -n auto --maxprocesses=8 --durations=15
 
 test-slow: install
 	$(PYTHON) -m pytest -q -m slow
