@@ -37,6 +37,17 @@ force_columns: null  # video_csv: [x, y, z] columns or one column (stored as z);
                      #   field.wrench.force.x/… (ROS), or one of fz, force_z, force, f
 video_start: null    # video_csv: the CSV-clock time of the first frame (CSV units) | csv_start (null: the same)
 fps: null            # video_csv: frame times = index / fps instead of the container's presentation times
+kinematics:          # the robot's kinematics log (any layout with frame times), resampled to them as robot state
+  csv: null          # a CSV: a time column (as time_column/time_unit), per tool x,y,z (or psm1_x, …; several
+                     #   tools), optional quaternion qx,qy,qz,qw or rotation r11..r33, optional jaw
+  time_column: null  # null → detected as for the force CSV
+  time_unit: auto    # ns | us | ms | s | auto
+  tools: null        # [psm1, psm2] → those tools in that order; null → every tool the header names
+  position_unit: auto  # m | mm | auto (from the positions' magnitude)
+  max_gap_ms: null   # a frame farther than this from the log's samples has no state (an error); null → the reader's
+  offset_ms: 0       # added to the frames' clock to read the log's (where the two clocks differ)
+calibration: null    # a hand-eye calibration file: camera_from_robot (4×4) in JSON, YAML or OpenCV FileStorage,
+                     #   optional intrinsics (K) and depth_scale
 
 hydra:
   run:               # the store goes to out; this folder only holds the ingest.log of the run

@@ -40,6 +40,8 @@ OPTIONS = (
     "force_columns",
     "video_start",
     "fps",
+    "kinematics",
+    "calibration",
 )
 
 
@@ -181,6 +183,15 @@ def ingest(format: str, source: str | Path, out: str | Path, **options: Any) -> 
     for key in ("view", "specimen"):
         if options.get(key) is not None:
             rec.meta[key] = options[key]
+    kinematics = dict(options.get("kinematics") or {})
+    if kinematics.get("csv"):  # the robot's log, resampled to the frame times: robot state for the models
+        from forcevision.data.robot_inputs import attach_kinematics
+
+        attach_kinematics(rec, kinematics)
+    if options.get("calibration"):
+        from forcevision.data.robot_inputs import attach_calibration
+
+        attach_calibration(rec, options["calibration"])
     write_store(rec, out)
     summary = summarise(rec, out, time.perf_counter() - t0)
     if show:
