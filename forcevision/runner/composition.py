@@ -24,7 +24,9 @@ from forcevision.data.numerics import SOURCES
 __all__ = [
     "CALIBRATE_ON",
     "DEFAULT_FOLDS",
+    "BEST_FOR_DATA",
     "RecordingSummary",
+    "best_composition",
     "check_composition",
     "check_intervals",
     "interval_settings",
@@ -37,6 +39,8 @@ __all__ = [
 #: split itself (which also picked the checkpoint), or either of those pooled with out-of-fold residuals
 CALIBRATE_ON = ("calib", "val", "crossfit")
 DEFAULT_FOLDS = 5
+
+
 def interval_settings(intervals: Mapping[str, Any]) -> tuple[str, int]:
     """``intervals.calibrate_on`` (calib | val | crossfit) and ``intervals.folds`` (an integer >= 2), checked."""
     how = str(intervals.get("calibrate_on") or "val")
@@ -83,7 +87,6 @@ def check_intervals(cfg: Mapping[str, Any]) -> tuple[str, int]:
     return how, k
 
 
-
 # -- impossible compositions ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class RecordingSummary:
@@ -95,6 +98,8 @@ class RecordingSummary:
     source: str  # the config key that names it, for messages
     #: ``frames`` is an upper bound (gao2018: frames that fail to load or sync are dropped)
     approximate: bool = False
+    #: the recording carries a hand-eye calibration (``meta.camera_from_specimen``)
+    calibrated: bool = False
 
 
 WHAT = {"rgb": "RGB frames", "depth": "depth frames", "state": "robot state"}
@@ -117,7 +122,8 @@ def _store_summary(folder: Path) -> RecordingSummary | None:
     n = doc.get("n_frames")
     if isinstance(n, bool) or not isinstance(n, int):
         return None  # the loader names the inconsistency
-    return RecordingSummary(str(doc["name"]), n, frozenset(has), f"data.root={folder}")
+    calibrated = isinstance((doc.get("meta") or {}).get("camera_from_specimen"), Mapping)
+    return RecordingSummary(str(doc["name"]), n, frozenset(has), f"data.root={folder}", calibrated=calibrated)
 
 
 def _gao2018_summary(folder: Path) -> RecordingSummary | None:
@@ -155,7 +161,8 @@ def recording_summaries(data: Mapping[str, Any]) -> list[RecordingSummary] | Non
         preset, seed = options["preset"], options["seed"]
         has = frozenset({"rgb", "depth", "state"})
         return [
-            RecordingSummary(f"synth-{preset}-{seed}-{i}", n, has, "data.synthetic") for i in range(count)
+            RecordingSummary(f"synth-{preset}-{seed}-{i}", n, has, "data.synthetic", calibrated=True)
+            for i in range(count)
         ]
     folder = Path(str(root)).expanduser()
     if not folder.is_dir():
@@ -192,8 +199,27 @@ def _encoder_modality(slot_cfg: Mapping[str, Any]) -> str | None:
     return key if isinstance(key, str) else None
 
 
-#: a composition that works without each kind of recording data, for messages
-WITHOUT = {"depth": "model=rgb_tcn", "state": "model=rpctcn", "rgb": "model=pc_tcn"}
+#: the best measured composition for what recordings hold (docs/results.md; the README's "which experiment
+#: fits your data"), most demanding first: (modalities needed, calibration needed, the overrides)
+BEST_FOR_DATA: tuple[tuple[frozenset[str], bool, str], ...] = (
+    (frozenset({"rgb", "depth", "state"}), True, "experiment=contact_tcn_ensemble_liver"),
+    (
+        frozenset({"rgb", "depth"}),
+        False,
+        "experiment=change_dh_tcn_lite_liver model=change_dh_attention_tcn_lite",
+    ),
+    (frozenset({"rgb"}), False, "experiment=change_tcn_lite_liver"),
+)
+
+
+def best_composition(recordings: Sequence[RecordingSummary]) -> str:
+    """The overrides of the best composition that every one of ``recordings`` can feed."""
+    have = frozenset.intersection(*(r.modalities for r in recordings)) if recordings else frozenset()
+    calibrated = all(r.calibrated for r in recordings)
+    for needs, needs_calibration, overrides in BEST_FOR_DATA:
+        if needs <= have and (calibrated or not needs_calibration):
+            return overrides
+    return BEST_FOR_DATA[-1][2]
 
 
 def _check_modalities(model: Mapping[str, Any], recordings: Sequence[RecordingSummary]) -> None:
@@ -208,9 +234,17 @@ def _check_modalities(model: Mapping[str, Any], recordings: Sequence[RecordingSu
             raise CompositionError(
                 f"model.encoders.{slot}: the '{enc.get('name')}' encoder reads {key} (computed from "
                 f"{WHAT[need]}), but recording '{rec.name}' ({rec.source}) has no {WHAT[need]}{also}; it has "
-                f"{', '.join(sorted(WHAT[m] for m in rec.modalities))}. Choose a model without {key} input "
-                f"(e.g. {WITHOUT[need]}, or drop the slot with ~model.encoders.{slot}), or data with "
-                f"{WHAT[need]}"
+                f"{', '.join(sorted(WHAT[m] for m in rec.modalities))}. The best composition for what the "
+                f"data holds is {best_composition(recordings)} (or drop the slot with "
+                f"~model.encoders.{slot}, or give data with {WHAT[need]})"
+            )
+        if key == "indentation" and not all(r.calibrated for r in recordings):
+            rec = next(r for r in recordings if not r.calibrated)
+            raise CompositionError(
+                f"model.encoders.{slot}: the '{enc.get('name')}' encoder maps the tool tips into the camera "
+                f"with the hand-eye calibration, but recording '{rec.name}' ({rec.source}) has none "
+                "(meta.camera_from_specimen; ingest … calibration=<file>). The best composition for what the "
+                f"data holds is {best_composition(recordings)}"
             )
 
 

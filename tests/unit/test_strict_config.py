@@ -151,7 +151,9 @@ def test_point_cloud_encoder_over_data_without_depth(tmp_path, compose, no_data)
         assemble(cfg)
     text = str(err.value)
     assert "model.encoders.points: the 'pointnet' encoder reads points (computed from depth frames)" in text
-    assert "recording 'no-depth'" in text and "has no depth frames" in text and "model=rgb_tcn" in text
+    assert "recording 'no-depth'" in text and "has no depth frames" in text
+    # the best composition for RGB alone, not a weaker one (issue 27)
+    assert "The best composition for what the data holds is experiment=change_tcn_lite_liver" in text
 
 
 def test_state_encoder_over_data_without_robot_state(tmp_path, compose, no_data):
@@ -166,8 +168,38 @@ def test_state_encoder_over_data_without_robot_state(tmp_path, compose, no_data)
     )
     with pytest.raises(
         CompositionError, match=r"model.encoders.state: .* recording 'cam' .* has no robot state"
-    ):
+    ) as err:
         assemble(cfg)
+    # RGB-D without kinematics: the best vision-only composition, not the paper's rpctcn
+    assert "is experiment=change_dh_tcn_lite_liver model=change_dh_attention_tcn_lite" in str(err.value)
+
+
+def test_indentation_over_data_without_a_calibration_names_the_best_composition(tmp_path, compose, no_data):
+    """Kinematics but no hand-eye calibration: the contact models cannot place the tips; refused before
+    anything is read, with the best composition for RGB-D."""
+    from forcevision.runner.assemble import assemble
+
+    rec = tiny_recording(80, "uncalibrated")
+    rec.state = np.zeros((80, 3), np.float32)
+    rec.meta["state_fields"] = ["x0", "y0", "z0"]
+    cfg = compose(["experiment=contact_tcn_liver", "debug=fast", f"data.root={_store(tmp_path, rec)}"])
+    with pytest.raises(CompositionError, match="has none \\(meta.camera_from_specimen") as err:
+        assemble(cfg)
+    assert "is experiment=change_dh_tcn_lite_liver model=change_dh_attention_tcn_lite" in str(err.value)
+
+
+def test_the_best_composition_follows_what_the_recordings_hold():
+    from forcevision.runner.composition import RecordingSummary, best_composition
+
+    def summary(*modalities: str, calibrated: bool = False) -> RecordingSummary:
+        return RecordingSummary("r", 100, frozenset(modalities), "data.root=x", calibrated=calibrated)
+
+    full = summary("rgb", "depth", "state", calibrated=True)
+    assert best_composition([full]) == "experiment=contact_tcn_ensemble_liver"
+    rgbd = "experiment=change_dh_tcn_lite_liver model=change_dh_attention_tcn_lite"
+    assert best_composition([summary("rgb", "depth", "state")]) == rgbd  # kinematics, no calibration
+    assert best_composition([full, summary("rgb", "depth")]) == rgbd  # what every recording holds
+    assert best_composition([summary("rgb")]) == "experiment=change_tcn_lite_liver"
 
 
 def test_window_longer_than_every_recording(compose, no_data):
