@@ -71,8 +71,14 @@ class Entry:
 
     @property
     def owner(self) -> str:
-        """Human-readable origin: module plus the distribution that shipped it."""
-        dist = self.distribution or "not an installed distribution"
+        """Human-readable origin: module plus the distribution that shipped it (``built-in`` for
+        forcevision's own components, whether it is installed from a wheel or editable from a clone)."""
+        if self.distribution:
+            dist = self.distribution
+        elif self.module.startswith("forcevision.") and not self.module.startswith("forcevision.user_plugins"):
+            dist = "built-in"
+        else:
+            dist = "not an installed distribution"
         return f"{self.module} ({dist})"
 
     def parameters(self, injected: frozenset[str] = frozenset()) -> dict[str, inspect.Parameter]:

@@ -82,3 +82,14 @@ def test_build_passes_injected_args_and_defaults_are_listed():
     entry = TEMPORAL_HEADS.get("tcn")
     assert "in_dim" not in entry.defaults(TEMPORAL_HEADS.injected)
     assert entry.defaults(TEMPORAL_HEADS.injected)["window"] == 15
+
+
+def test_a_built_in_component_is_labelled_built_in_and_a_plugin_folder_one_is_not():
+    from forcevision.registry import ENCODERS, Entry
+
+    # editable from a clone: no distribution maps the module, so "built-in"; from a wheel: forcevision's
+    assert ENCODERS.get("pointnet").owner.endswith(("(built-in)", "(forcevision)"))
+    folder = Entry("mine", object, "forcevision.user_plugins.mine", None)
+    assert folder.owner == "forcevision.user_plugins.mine (not an installed distribution)"
+    own = Entry("x", object, "forcevision.models.encoders.x", None)
+    assert own.owner == "forcevision.models.encoders.x (built-in)"
