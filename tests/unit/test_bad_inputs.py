@@ -342,7 +342,7 @@ CASES = [
         unlink("rgb/0005.png", "depth/0005.png"),
         r"frames\.csv, line 7: frame 5 out of range 0\.\.4",
     ),
-    Case("folder", "empty_recording", unlink("rgb/*.png", "depth/*.png"), r"no \.png frames in .*rgb"),
+    Case("folder", "empty_recording", unlink("rgb/*.png", "depth/*.png"), r"no \.png or \.jpg or \.jpeg frames in .*rgb"),
 ]
 MAKERS = {"gao2018": make_gao, "folder": make_folder}
 

@@ -219,3 +219,24 @@ def test_cli_bad_arguments_name_the_key(tmp_path: Path, capsys: pytest.CaptureFi
     assert "format: unknown ingest format 'bag'" in capsys.readouterr().err
     assert main(["format=folder", f"source={tmp_path / 'nowhere'}", f"out={tmp_path / 's'}", run]) == 1
     assert "source: " in capsys.readouterr().err and not (tmp_path / "s").exists()
+
+
+def test_folder_reads_jpeg_rgb_frames_and_names_a_truncated_one(tmp_path: Path) -> None:
+    """RGB frames may be JPEG (depth stays 16-bit PNG); a JPEG cut short is named like a truncated PNG."""
+    root = tmp_path / "src"
+    write_common(root, frames_depth())
+    (root / "rgb").mkdir()
+    for i, im in enumerate(frames_rgb()):
+        cv2.imwrite(
+            str(root / "rgb" / f"{i:04d}.jpg"),
+            cv2.cvtColor(im, cv2.COLOR_RGB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, 100],
+        )
+    out, _ = ingest("folder", root, tmp_path / "store", show=False)
+    rec = open_store(out)
+    assert len(rec) == N and rec.rgb.shape[1:] == frames_rgb().shape[1:]
+    assert np.abs(rec.rgb.astype(int) - frames_rgb().astype(int)).mean() < 4  # lossy, close
+    cut = root / "rgb" / "0002.jpg"
+    cut.write_bytes(cut.read_bytes()[:-40])
+    with pytest.raises(ValueError, match=r"0002\.jpg is truncated \(no JPEG end marker\)"):
+        ingest("folder", root, tmp_path / "store2", show=False)

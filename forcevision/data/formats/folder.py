@@ -1,4 +1,5 @@
-"""Reader for a generic layout: rgb/ and depth/ PNG folders, frames.csv, force.csv, camera.json."""
+"""Reader for a generic layout: rgb/ (PNG or JPEG) and depth/ (16-bit PNG) folders, frames.csv, force.csv,
+camera.json."""
 
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ import numpy as np
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.sync import MAX_FORCE, MAX_STAMP_NS, SyncError, SyncResult, synchronise
 
-IMAGE_SUFFIXES = (".png",)
+IMAGE_SUFFIXES = (".png",)  # depth: 16-bit PNG only (JPEG holds 8 bits)
+RGB_SUFFIXES = (".png", ".jpg", ".jpeg")
 STAMP_COLUMNS = ("t_ns", "stamp")
 FORCE_COLUMNS = ("fx", "fy", "fz")
 
@@ -51,13 +53,13 @@ def read_camera(root: Path) -> tuple[Intrinsics, float]:
     return Intrinsics(vals["fx"], vals["fy"], vals["cx"], vals["cy"]), vals["depth_scale"]
 
 
-def image_files(folder: Path) -> list[Path]:
-    """The PNG frames of ``folder`` sorted by name."""
+def image_files(folder: Path, suffixes: tuple[str, ...] = IMAGE_SUFFIXES) -> list[Path]:
+    """The frames of ``folder`` (files with one of ``suffixes``) sorted by name."""
     if not folder.is_dir():
         raise FolderFormatError(f"missing folder {folder}")
-    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in suffixes)
     if not files:
-        raise FolderFormatError(f"no .png frames in {folder}")
+        raise FolderFormatError(f"no {' or '.join(suffixes)} frames in {folder}")
     return files
 
 
@@ -189,6 +191,8 @@ def decode_png(path: Path, depth: bool) -> np.ndarray:
     data = path.read_bytes()
     if path.suffix.lower() == ".png" and b"IEND" not in data[-16:]:
         raise UnreadableFrameError(f"image {path} is truncated (no PNG end chunk)")
+    if path.suffix.lower() in (".jpg", ".jpeg") and b"\xff\xd9" not in data[-16:]:
+        raise UnreadableFrameError(f"image {path} is truncated (no JPEG end marker)")
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED if depth else cv2.IMREAD_COLOR)
     if img is None:
         raise UnreadableFrameError(f"cannot decode image {path}")
@@ -306,7 +310,7 @@ def read_folder(
     if not root.is_dir():
         raise FolderFormatError(f"missing folder {root}")
     intr, depth_scale = read_camera(root)
-    rgb_files, depth_files = image_files(root / "rgb"), image_files(root / "depth")
+    rgb_files, depth_files = image_files(root / "rgb", RGB_SUFFIXES), image_files(root / "depth")
     rgb_names, depth_names = {p.name for p in rgb_files}, {p.name for p in depth_files}
     if len(rgb_files) != len(depth_files):  # names may differ between the folders; counts may not
         only_rgb, only_depth = sorted(rgb_names - depth_names), sorted(depth_names - rgb_names)
