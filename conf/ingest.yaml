@@ -45,7 +45,7 @@ kinematics:          # the robot's kinematics log (any layout with frame times),
   tools: null        # [psm1, psm2] → those tools in that order; null → every tool the header names
   position_unit: auto  # m | mm | auto (from the positions' magnitude)
   max_gap_ms: null   # a frame farther than this from the log's samples has no state (an error); null → the reader's
-  offset_ms: 0       # added to the frames' clock to read the log's (where the two clocks differ)
+  offset_ms: 0       # how far the log's clock runs ahead of the frames' (ms): frame t is read at t + offset_ms
 calibration: null    # a hand-eye calibration file: camera_from_robot (4×4) in JSON, YAML or OpenCV FileStorage,
                      #   optional intrinsics (K) and depth_scale
 

@@ -29,8 +29,8 @@ KINEMATICS_OPTIONS = ("csv", "time_column", "time_unit", "tools", "position_unit
 def attach_kinematics(rec: Recording, options: Mapping[str, Any]) -> Recording:
     """``rec`` with the kinematics log ``options['csv']`` resampled to its frame times, in place.
 
-    The log's clock is the frames' (``offset_ms`` is added to the log's times where it runs ahead or
-    behind). A frame outside the log or in one of its gaps has no state, which no model can read: that is
+    The log's clock is the frames' plus ``offset_ms`` (how far the log's clock runs ahead of the frames';
+    negative where it lags): frame time t is looked up at t + offset_ms in the log. A frame outside the log or in one of its gaps has no state, which no model can read: that is
     an error naming the log and the frames, never a row of NaNs in the store.
     """
     unknown = sorted(set(options) - set(KINEMATICS_OPTIONS))
@@ -50,7 +50,7 @@ def attach_kinematics(rec: Recording, options: Mapping[str, Any]) -> Recording:
         tools=list(options["tools"]) if options.get("tools") else None,
         position_unit=None if position_unit in (None, "auto") else str(position_unit),
     )
-    frame_t = np.asarray(rec.t, dtype=np.int64) - int(round(float(options.get("offset_ms") or 0) * 1e6))
+    frame_t = np.asarray(rec.t, dtype=np.int64) + int(round(float(options.get("offset_ms") or 0) * 1e6))
     gap = options.get("max_gap_ms")
     state, fields, report = resample_kinematics(log, frame_t, **({"max_gap_ms": float(gap)} if gap else {}))
     # a column with no value at all (a tool whose log has no orientation or jaw): not stored

@@ -61,6 +61,21 @@ def test_folder_ingest_with_kinematics_and_calibration(tmp_path: Path) -> None:
     np.testing.assert_allclose(origin + point @ axes, matrix[:3, :3] @ point + matrix[:3, 3], atol=1e-9)
 
 
+def test_a_log_on_a_clock_ahead_of_the_frames_reads_with_its_offset(tmp_path: Path) -> None:
+    src = make_folder(tmp_path / "src")
+    ahead = tmp_path / "ahead.csv"
+    rows = ["t_ns,x,y,z"] + [
+        f"{t + 30_000_000},{x:.6f},{y:.6f},{z:.6f}"  # the same motion, stamped 30 ms later
+        for t, (x, y, z) in zip(LOG_T_NS, tip_mm(LOG_T_NS), strict=True)
+    ]
+    ahead.write_text("\n".join(rows) + "\n")
+    out, _ = ingest(
+        "folder", src, tmp_path / "store", kinematics={"csv": str(ahead), "offset_ms": 30}, show=False
+    )
+    rec = open_store(out)
+    np.testing.assert_allclose(rec.state[:, :3], tip_mm(rec.t) / 1000.0, atol=1e-6)
+
+
 def test_frames_outside_the_log_are_refused_naming_the_log(tmp_path: Path) -> None:
     src = make_folder(tmp_path / "src")
     log = tmp_path / "short.csv"
