@@ -28,8 +28,12 @@ __all__ = [
     "TIME_UNITS",
     "ForceLog",
     "ForceLogError",
+    "csv_delimiter",
+    "csv_text",
     "detect_time_unit",
+    "find_column",
     "read_force_log",
+    "time_column_index",
     "to_ns",
 ]
 
@@ -96,38 +100,43 @@ class ForceLog:
         )
 
 
-def _text(path: Path) -> str:
+def csv_text(path: Path, error: type[ValueError] = ForceLogError) -> str:
+    """The text of a CSV log (a UTF-8 BOM dropped); ``error`` names the file when it is missing or not text."""
     if not path.is_file():
-        raise ForceLogError(f"missing file {path}")
+        raise error(f"missing file {path}")
     try:
         return path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise ForceLogError(f"{path} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        raise error(f"{path} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
 
 
-def _delimiter(first_line: str) -> str:
+def csv_delimiter(first_line: str) -> str:
     """``,`` unless the header has none and is separated by tabs or semicolons instead."""
     if "," in first_line:
         return ","
     return next((d for d in ("\t", ";") if d in first_line), ",")
 
 
-def _find(header: Sequence[str], name: str) -> int | None:
+def find_column(header: Sequence[str], name: str) -> int | None:
+    """The index of column ``name`` in ``header`` (case-insensitive), or None."""
     lower = [h.lower() for h in header]
     return lower.index(name.lower()) if name.lower() in lower else None
 
 
-def _time_column(path: Path, header: list[str], given: str | None) -> int:
+def time_column_index(
+    path: Path, header: list[str], given: str | None, error: type[ValueError] = ForceLogError
+) -> int:
+    """The time column: ``given`` (``time_column=``), else the first of :data:`TIME_COLUMNS` in the header."""
     if given is not None:
-        idx = _find(header, given)
+        idx = find_column(header, given)
         if idx is None:
-            raise ForceLogError(f"{path} has no time column '{given}' (time_column=); its columns: {header}")
+            raise error(f"{path} has no time column '{given}' (time_column=); its columns: {header}")
         return idx
     for name in TIME_COLUMNS:
-        idx = _find(header, name)
+        idx = find_column(header, name)
         if idx is not None:
             return idx
-    raise ForceLogError(
+    raise error(
         f"{path} has no time column: none of {', '.join(TIME_COLUMNS)}; its columns: {header}; "
         "name it with time_column=<column>"
     )
@@ -140,7 +149,7 @@ def _force_columns(path: Path, header: list[str], given: Sequence[str] | str | N
             raise ForceLogError(
                 f"force_columns: give [x, y, z] or one column (stored as z), got {names} (for {path})"
             )
-        idx = [_find(header, n) for n in names]
+        idx = [find_column(header, n) for n in names]
         missing = [n for n, i in zip(names, idx, strict=True) if i is None]
         if missing:
             raise ForceLogError(
@@ -148,11 +157,11 @@ def _force_columns(path: Path, header: list[str], given: Sequence[str] | str | N
             )
         return dict(zip("xyz", idx, strict=True)) if len(idx) == 3 else {"x": None, "y": None, "z": idx[0]}
     for names in FORCE_COLUMN_SETS:
-        idx = [_find(header, n) for n in names]
+        idx = [find_column(header, n) for n in names]
         if all(i is not None for i in idx):
             return dict(zip("xyz", idx, strict=True))
     for name in SINGLE_FORCE_COLUMNS:
-        idx1 = _find(header, name)
+        idx1 = find_column(header, name)
         if idx1 is not None:
             return {"x": None, "y": None, "z": idx1}
     tried = (
@@ -222,13 +231,13 @@ def read_force_log(
     path = Path(path)
     if time_unit not in ("auto", *TIME_UNITS):
         raise ValueError(f"time_unit: must be auto, {', '.join(TIME_UNITS)}; got '{time_unit}'")
-    text = _text(path)
-    reader = csv.reader(io.StringIO(text, newline=""), delimiter=_delimiter(text.split("\n", 1)[0]))
+    text = csv_text(path)
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=csv_delimiter(text.split("\n", 1)[0]))
     try:
         header = [c.strip() for c in next(reader)]
     except StopIteration:
         raise ForceLogError(f"{path} is empty") from None
-    tcol = _time_column(path, header, time_column)
+    tcol = time_column_index(path, header, time_column)
     fcols = _force_columns(path, header, force_columns)
     used = [tcol, *(c for c in fcols.values() if c is not None)]
     times: list[Decimal] = []

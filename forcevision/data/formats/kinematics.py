@@ -24,7 +24,15 @@ from typing import Any
 import numpy as np
 
 from forcevision.data.formats.folder import FolderFormatError
-from forcevision.data.formats.force_log import TIME_COLUMNS, TIME_UNITS, detect_time_unit, to_ns
+from forcevision.data.formats.force_log import (
+    TIME_UNITS,
+    csv_delimiter,
+    csv_text,
+    detect_time_unit,
+    find_column,
+    time_column_index,
+    to_ns,
+)
 
 __all__ = [
     "DEFAULT_MAX_GAP_MS",
@@ -91,25 +99,6 @@ class KinematicsLog:
         )
 
 
-def _find(header: list[str], name: str) -> int | None:
-    lower = [h.lower() for h in header]
-    return lower.index(name.lower()) if name.lower() in lower else None
-
-
-def _time_column(path: Path, header: list[str], given: str | None) -> int:
-    names = (given,) if given is not None else TIME_COLUMNS
-    for name in names:
-        idx = _find(header, name)
-        if idx is not None:
-            return idx
-    hint = (
-        f"no time column '{given}' (time_column=)"
-        if given
-        else f"no time column: none of {', '.join(TIME_COLUMNS)}"
-    )
-    raise KinematicsLogError(f"{path} has {hint}; its columns: {header}; name it with time_column=<column>")
-
-
 def _tool_columns(path: Path, header: list[str], tools: list[str] | None) -> dict[str, dict[str, list[int]]]:
     """tool name → {"position": [x, y, z], "quaternion": [x, y, z, w] | "matrix": [r11 .. r33], "jaw": [j]}."""
     found: dict[str, dict[str, list[int]]] = {}
@@ -121,20 +110,20 @@ def _tool_columns(path: Path, header: list[str], tools: list[str] | None) -> dic
         name = base.rstrip("_.") or "tool"
         if base and re.split(r"[_.]", base.rstrip("_."))[-1].lower() in _NOT_A_TOOL:
             continue
-        idx = [_find(header, raw + axis) for axis in "xyz"]
+        idx = [find_column(header, raw + axis) for axis in "xyz"]
         if any(i is None for i in idx) or name in found:
             continue
         entry: dict[str, list[int]] = {"position": [int(i) for i in idx if i is not None]}
         for pattern in _QUAT_SETS:
-            q = [_find(header, base + pattern.format(a)) for a in "xyzw"]
+            q = [find_column(header, base + pattern.format(a)) for a in "xyzw"]
             if all(i is not None for i in q):
                 entry["quaternion"] = [int(i) for i in q if i is not None]
                 break
         else:
-            r = [_find(header, f"{base}r{i}{j}") for i in (1, 2, 3) for j in (1, 2, 3)]
+            r = [find_column(header, f"{base}r{i}{j}") for i in (1, 2, 3) for j in (1, 2, 3)]
             if all(i is not None for i in r):
                 entry["matrix"] = [int(i) for i in r if i is not None]
-        jaw = next((i for n in _JAW_NAMES if (i := _find(header, base + n)) is not None), None)
+        jaw = next((i for n in _JAW_NAMES if (i := find_column(header, base + n)) is not None), None)
         if jaw is not None:
             entry["jaw"] = [jaw]
         found[name] = entry
@@ -234,20 +223,13 @@ def read_kinematics_csv(
     path = Path(path)
     if time_unit not in (None, "auto", *TIME_UNITS):
         raise ValueError(f"time_unit: must be auto, {', '.join(TIME_UNITS)}; got '{time_unit}'")
-    if not path.is_file():
-        raise KinematicsLogError(f"missing file {path}")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise KinematicsLogError(f"{path} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    first = text.split("\n", 1)[0]
-    delimiter = "," if "," in first else next((d for d in ("\t", ";") if d in first), ",")
-    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter)
+    text = csv_text(path, KinematicsLogError)
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=csv_delimiter(text.split("\n", 1)[0]))
     try:
         header = [c.strip() for c in next(reader)]
     except StopIteration:
         raise KinematicsLogError(f"{path} is empty") from None
-    tcol = _time_column(path, header, time_column)
+    tcol = time_column_index(path, header, time_column, KinematicsLogError)
     cols = _tool_columns(path, header, tools)
     used = sorted({tcol, *(c for entry in cols.values() for group in entry.values() for c in group)})
     times: list[Decimal] = []
