@@ -33,6 +33,7 @@ __all__ = [
     "detect_time_unit",
     "find_column",
     "read_force_log",
+    "resolve_time_unit",
     "time_column_index",
     "to_ns",
 ]
@@ -208,6 +209,23 @@ def detect_time_unit(values: np.ndarray, column: str = "") -> tuple[str, str]:
     return unit, f"auto: median row interval {step:.6g} is outside every unit's 10 Hz..10 kHz; guessed {unit}"
 
 
+def resolve_time_unit(
+    path: Path,
+    times: Sequence[Decimal],
+    column: str,
+    time_unit: str | None,
+    error: type[ValueError] = ForceLogError,
+) -> tuple[str, str]:
+    """(unit, how it was found) of a log's time column: ``time_unit`` as given, or detected (``auto``/None)
+    from the column's name and values (:func:`detect_time_unit`); ``error`` names the file when it cannot."""
+    if time_unit not in (None, "auto"):
+        return str(time_unit), "given"
+    try:
+        return detect_time_unit(np.array([float(v) for v in times]), column)
+    except ValueError as exc:
+        raise error(f"{path}: {exc}") from None
+
+
 def to_ns(value: Decimal | float | int | str, unit: str) -> int:
     """A time in ``unit`` as integer nanoseconds (exact for decimal text; half-even rounding)."""
     d = value if isinstance(value, Decimal) else Decimal(str(value))
@@ -279,13 +297,7 @@ def read_force_log(
             f"{path}: no usable data rows" + (f" (first problem: {skipped[0]})" if skipped else "")
         )
     column = header[tcol]
-    if time_unit == "auto":
-        try:
-            unit, reason = detect_time_unit(np.array([float(t) for t in times]), column)
-        except ValueError as exc:
-            raise ForceLogError(f"{path}: {exc}") from None
-    else:
-        unit, reason = time_unit, "given"
+    unit, reason = resolve_time_unit(path, times, column, time_unit)
     stamps = np.empty(len(times), dtype=np.int64)
     for i, t in enumerate(times):
         ns = to_ns(t, unit)

@@ -28,8 +28,8 @@ from forcevision.data.formats.force_log import (
     TIME_UNITS,
     csv_delimiter,
     csv_text,
-    detect_time_unit,
     find_column,
+    resolve_time_unit,
     time_column_index,
     to_ns,
 )
@@ -254,13 +254,7 @@ def read_kinematics_csv(
     if not times:
         raise KinematicsLogError(f"{path}: no data rows")
     column = header[tcol]
-    if time_unit in (None, "auto"):
-        try:
-            unit, unit_reason = detect_time_unit(np.array([float(t) for t in times]), column)
-        except ValueError as exc:
-            raise KinematicsLogError(f"{path}: {exc}") from None
-    else:
-        unit, unit_reason = time_unit, "given"
+    unit, unit_reason = resolve_time_unit(path, times, column, time_unit, KinematicsLogError)
     t_ns = np.array([to_ns(t, unit) for t in times], dtype=np.int64)
     table = np.asarray(rows, dtype=np.float64)
     names = list(cols)
