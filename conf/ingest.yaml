@@ -1,7 +1,7 @@
-# usage: python -m forcevision ingest format=gao2018|folder|video|video_csv|rosbag source=PATH out=PATH [key=value …]
+# usage: python -m forcevision ingest format=gao2018|folder|video|video_csv|rosbag|stereo source=PATH out=PATH [key=value …]
 # Ingest a raw recording into the store (see docs/data-format.md): read SOURCE in FORMAT, synchronise the
 # force with the frames, write the store at OUT. The source is never modified.
-format: ???          # gao2018 | folder | video | video_csv (a video + force CSV pair, no depth) | rosbag
+format: ???          # gao2018 | folder | video | video_csv (a video + force CSV pair, no depth) | rosbag | stereo
 source: ???          # the raw recording (folder, bag file, ROS 2 bag folder, video_csv: the video or its folder); only read
 out: ???             # the store folder to write; may not lie inside source or contain it
 sync:                # folder / video / video_csv / rosbag: pairing frames with force samples (gao2018 pairs by index)
@@ -22,6 +22,8 @@ topics:              # rosbag: topic names
   depth: null        # sensor_msgs/Image 16UC1, mono16 or 32FC1 (required for rosbag)
   force: null        # geometry_msgs/WrenchStamped (required for rosbag)
   camera_info: null  # sensor_msgs/CameraInfo for the intrinsics (else intrinsics.* or SOURCE's camera.json)
+  kinematics: null   # the robot's topics, dVRK-style: [/PSM1/measured_cp, /PSM1/measured_cv, /PSM1/jaw/measured_js, …]
+                     #   (PoseStamped or TransformStamped; TwistStamped; JointState), several tools allowed
 stamp: header        # rosbag: header (each message's header.stamp) | bag (the bag's receive time)
 intrinsics:          # rosbag without a camera_info topic: the depth camera's pinhole intrinsics, in pixels
   fx: null
@@ -29,14 +31,17 @@ intrinsics:          # rosbag without a camera_info topic: the depth camera's pi
   cx: null
   cy: null
 force_csv: null      # video_csv: the force CSV; null → <video stem>.csv beside the video, else the one .csv in SOURCE
-time_column: null    # video_csv: the CSV's time column; null → the first of t_ns, stamp, field.header.stamp, %time,
+                     #   folder: a force log other than force.csv (t_ns,fx,fy,fz), read with the options below
+time_column: null    # video_csv, folder: the CSV's time column; null → the first of t_ns, stamp, field.header.stamp, %time,
                      #   time, timestamp, t, time_s, t_s, time_ms, … (case-insensitive)
-time_unit: auto      # video_csv: ns | us | ms | s | auto (a _ns/_us/_ms/_s name suffix, else Unix-time magnitude,
+time_unit: auto      # video_csv, folder: ns | us | ms | s | auto (a _ns/_us/_ms/_s name suffix, else Unix-time magnitude,
                      #   else the median row interval read as 0.1..100 ms; see docs/data-format.md)
-force_columns: null  # video_csv: [x, y, z] columns or one column (stored as z); null → fx/fy/fz, force_x/…,
+force_columns: null  # video_csv, folder: [x, y, z] columns or one column (stored as z); null → fx/fy/fz, force_x/…,
                      #   field.wrench.force.x/… (ROS), or one of fz, force_z, force, f
-video_start: null    # video_csv: the CSV-clock time of the first frame (CSV units) | csv_start (null: the same)
-fps: null            # video_csv: frame times = index / fps instead of the container's presentation times
+video_start: null    # video_csv, folder with fps: the CSV-clock time of the first frame (CSV units) | csv_start
+                     #   (null: the same)
+fps: null            # video_csv: frame times = index / fps instead of the container's presentation times;
+                     #   folder: instead of frames.csv
 kinematics:          # the robot's kinematics log (any layout with frame times), resampled to them as robot state
   csv: null          # a CSV: a time column (as time_column/time_unit), per tool x,y,z (or psm1_x, …; several
                      #   tools), optional quaternion qx,qy,qz,qw or rotation r11..r33, optional jaw
@@ -46,8 +51,27 @@ kinematics:          # the robot's kinematics log (any layout with frame times),
   position_unit: auto  # m | mm | auto (from the positions' magnitude)
   max_gap_ms: null   # a frame farther than this from the log's samples has no state (an error); null → the reader's
   offset_ms: 0       # how far the log's clock runs ahead of the frames' (ms): frame t is read at t + offset_ms
+  shaft_axis: -z     # the tool-frame axis from the tip up the shaft (dVRK: z points out of the tip → -z)
 calibration: null    # a hand-eye calibration file: camera_from_robot (4×4) in JSON, YAML or OpenCV FileStorage,
                      #   optional intrinsics (K) and depth_scale
+stereo:              # stereo: left/ + right/ frames (or left.mp4 + right.mp4) → depth by semi-global matching,
+                     #   registered to the left camera (forcevision/data/stereo_depth.py, docs/data-format.md)
+  calibration: null  # the stereo calibration (OpenCV FileStorage YAML: K1 D1 K2 D2 R T, image size);
+                     #   null → SOURCE/stereo.yaml
+  t_unit: auto       # T's unit: m | mm | auto (the file's T_unit, else |T| > 0.5 → mm)
+  min_disparity: 0   # px: smallest disparity searched (the farthest depth, f·B / min_disparity)
+  num_disparities: 64  # px searched above min_disparity, a multiple of 16; the left image's first
+                     #   min_disparity + num_disparities columns get no depth
+  depth_range: null  # [near, far] metres → min_disparity and num_disparities from f·B / depth (overrides both)
+  block_size: 5      # px, odd: the matched block's side
+  uniqueness_ratio: 10  # %: the best match must beat the second best by this margin, else invalid
+  lr_check: full     # full (the right image matched too; both disparities must agree) | sgbm (its own check) | off
+  lr_max_diff: 1     # px: the largest left-right disagreement accepted
+  speckle_window: 100  # px: disparity blobs smaller than this are invalid (0: no speckle filter)
+  speckle_range: 2   # px: the disparity variation allowed inside a blob
+  pre_filter_cap: 31  # SGBM's clip of the prefiltered image derivative
+  mode: hh           # hh (8 directions) | sgbm (5 directions, less memory) | 3way | hh4
+  alpha: -1.0        # cv2.stereoRectify's free scaling: -1 its default, 0 valid pixels only, 1 all pixels
 
 hydra:
   run:               # the store goes to out; this folder only holds the ingest.log of the run

@@ -1,4 +1,4 @@
-# usage: python -m forcevision synth out=DIR [preset=liver|phantom] [n_recordings=6] [frames=400] [seed=0] [key=value …]
+# usage: python -m forcevision synth out=DIR [preset=liver|phantom] [layout=store|folder|video_csv|rosbag] [key=value …]
 # Generate the synthetic benchmark (see docs/synthetic.md): one store per recording, out/synth-<preset>-<seed>-<i>.
 # The same options under data.synthetic generate the data in memory for training.
 defaults:
@@ -6,6 +6,10 @@ defaults:
   - _self_
 
 out: ???             # folder to write the stores into (one sub-folder per recording)
+layout: store        # store (ready to train) | folder | video_csv | rosbag: each recording as a lab records it
+                     #   (kinematics log at ~4× the frame rate on a clock 37 ms ahead, force at ~8×, the hand-eye
+                     #   calibration in a file; forcevision/synth/layouts.py), with the ingest command printed
+ros_version: 2       # layout=rosbag: 1 (a .bag file) | 2 (a bag folder)
 quiet: false         # true (or FORCEVISION_QUIET=1): no progress bar; the stores and the rate still printed
 
 hydra:

@@ -12,7 +12,19 @@ import importlib
 import sys
 
 #: the apps of forcevision.cli a first bare word may name
-APPS = ("train", "eval", "ingest", "synth", "predict", "stream", "export", "bench", "ablation", "plugins", "ply")
+APPS = (
+    "train",
+    "eval",
+    "ingest",
+    "synth",
+    "predict",
+    "stream",
+    "export",
+    "bench",
+    "ablation",
+    "plugins",
+    "ply",
+)
 
 
 def main(argv: list[str] | None = None) -> None:

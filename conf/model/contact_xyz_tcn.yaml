@@ -12,4 +12,5 @@ defaults:
 encoders:
   state:
     fields: [3, 4, 6, 7]  # vx, vy (m/s) and the shaft axis' ax, ay of the first tool (plate frame)
+    names: [vx0, vy0, ax0, ay0]  # what those columns must hold (meta.state_fields): checked before training
 target: xyz

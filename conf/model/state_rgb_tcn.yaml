@@ -9,3 +9,4 @@ defaults:
 encoders:
   state:
     fields: [2]  # the tip height only (as state_tcn): x-y speed would reveal contact
+    names: [z0]  # what that column must hold (meta.state_fields): checked before training

@@ -8,3 +8,4 @@ defaults:
 encoders:
   state:
     fields: [2]  # the tip height only: in contact the tip holds its place, so x-y speed would reveal contact
+    names: [z0]  # what that column must hold (meta.state_fields): checked before training

@@ -1,4 +1,5 @@
-"""CLI: ``python -m forcevision synth out=<dir> preset=liver n_recordings=6 frames=400 seed=0`` writes stores.
+"""CLI: ``python -m forcevision synth out=<dir> preset=liver n_recordings=6 frames=400 seed=0`` writes stores
+(or, with ``layout=folder|video_csv|rosbag``, each recording as a lab records it, and the ingest command).
 
 A Hydra app on ``conf/synth.yaml`` (every option with its default; ``--help`` lists them); the options
 are :func:`forcevision.synth.generate.generate_recordings`'s arguments plus ``out``.
@@ -13,8 +14,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from forcevision.config.app import run_app
-from forcevision.data.store import write_store
 from forcevision.synth.generate import generate_recordings
+from forcevision.synth.layouts import ingest_command, ingest_options, write_layout
 from forcevision.utils.progress import quiet_mode
 
 
@@ -23,13 +24,17 @@ def run(cfg: DictConfig) -> int:
     opts = OmegaConf.to_container(cfg, resolve=True)
     out = Path(str(opts.pop("out")))
     quiet = opts.pop("quiet", None)
+    layout, ros_version = str(opts.pop("layout")), int(opts.pop("ros_version"))
     total = int(opts["n_recordings"]) * int(opts["frames"])
     start = time.perf_counter()
     with quiet_mode(quiet):  # the bar: forcevision.utils.progress (generate_recordings draws it)
         recs = generate_recordings(**opts)
     elapsed = time.perf_counter() - start
     for rec in recs:
-        print(write_store(rec, out / rec.name))
+        source = write_layout(rec, out, layout, ros_version=ros_version)
+        print(source)
+        if layout != "store":  # the command that reads it back, as a lab would ingest its recording
+            print("  " + ingest_command(ingest_options(layout, rec, source), out / "stores" / rec.name))
     print(f"{total} frames in {elapsed:.1f} s: {total / max(elapsed, 1e-9):.0f} frames/s")
     return 0
 

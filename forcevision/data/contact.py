@@ -9,8 +9,8 @@ surface right under it in many frames) minus the tip height. The surface height 
 densest band of heights (:func:`surface_height`): where a tool hovered over a spot in most training frames,
 the per-pixel median rest depth holds the tool there, tens of millimetres above the tissue, and a plain median
 over the ring then reads the tool as the surface (a tip about 7 mm deep read 34 mm deep on the synthetic
-liver, data seed 1). Needs, per recording: robot state whose columns ``3·k .. 3·k + 2`` are tool k's tip
-position (``meta.state_fields`` x0, y0, z0, ...), the pose
+liver, data seed 1). Needs, per recording: robot state holding each tool k's tip position (the columns
+``meta.state_fields`` names x{k}, y{k}, z{k}), the pose
 ``meta.camera_from_specimen`` (``origin`` and ``axes``: the robot frame's axes as rows in camera
 coordinates) and the depth intrinsics.
 """
@@ -25,7 +25,7 @@ from forcevision.data.deformation import rest_fingerprint
 from forcevision.data.geometry import depth_to_points
 from forcevision.data.recording import Recording
 
-__all__ = ["RestSurface", "indentation_inputs", "rest_surface", "surface_height", "tool_count"]
+__all__ = ["RestSurface", "indentation_inputs", "rest_surface", "surface_height", "tip_columns", "tool_count"]
 
 #: annulus around the tip (robot frame, metres): outside a tool tip's radius, inside a dimple's reach
 ANNULUS = (0.007, 0.012)
@@ -77,10 +77,27 @@ def tool_count(recording: Recording) -> int:
     """Tools whose tip positions the state holds (three columns each, x y z first)."""
     fields = (recording.meta or {}).get("state_fields")
     if fields:
-        return sum(1 for f in fields if str(f).startswith("z"))
+        return sum(1 for f in fields if str(f)[:1] == "z" and str(f)[1:].isdigit())
     if recording.state is None:
         return 0
     return 1
+
+
+def tip_columns(recording: Recording, tool: int) -> list[int]:
+    """The state columns of tool ``tool``'s tip: fields x{k}, y{k}, z{k} where ``meta.state_fields`` names
+    them, else the first three of its equal share of the columns."""
+    fields = [str(f) for f in (recording.meta or {}).get("state_fields") or []]
+    names = [f"{a}{tool}" for a in "xyz"]
+    if fields:
+        missing = [n for n in names if n not in fields]
+        if missing:
+            raise ValueError(
+                f"recording '{recording.name}': meta.state_fields has no {', '.join(missing)} (tool {tool}'s "
+                f"tip position); it has {fields}"
+            )
+        return [fields.index(n) for n in names]
+    per_tool = recording.state.shape[1] // max(tool_count(recording), 1)
+    return [tool * per_tool + i for i in range(3)]
 
 
 def rest_surface(recording: Recording) -> RestSurface:
@@ -117,11 +134,10 @@ def indentation_inputs(recording: Recording, frames: np.ndarray) -> np.ndarray:
     surface = rest_surface(recording)
     frames = np.asarray(frames, dtype=np.int64)
     n_tools = max(tool_count(recording), 1)
-    per_tool = recording.state.shape[1] // n_tools
     out = np.full((len(frames), n_tools), FAR_ABOVE, np.float32)
     lo2, hi2 = ANNULUS[0] ** 2, ANNULUS[1] ** 2
     for k in range(n_tools):
-        tips = recording.state[frames, k * per_tool : k * per_tool + 3].astype(np.float32)
+        tips = recording.state[np.ix_(frames, tip_columns(recording, k))].astype(np.float32)
         for i, (x, y, z) in enumerate(tips):
             d2 = (surface.xy[:, 0] - x) ** 2 + (surface.xy[:, 1] - y) ** 2
             ring = (d2 >= lo2) & (d2 <= hi2)

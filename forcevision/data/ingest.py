@@ -20,7 +20,7 @@ from forcevision.utils.progress import progress_bar, quiet_mode
 
 __all__ = ["INGEST_FORMATS", "OPTIONS", "ingest", "print_summary", "summarise"]
 
-INGEST_FORMATS = ("gao2018", "folder", "video", "video_csv", "rosbag")
+INGEST_FORMATS = ("gao2018", "folder", "video", "video_csv", "rosbag", "stereo")
 OPTIONS = (
     "sync",
     "on_error",
@@ -42,6 +42,7 @@ OPTIONS = (
     "fps",
     "kinematics",
     "calibration",
+    "stereo",
 )
 
 
@@ -83,19 +84,26 @@ def _read(fmt: str, source: Path, opts: Mapping[str, Any], start: Callable[[int]
         "progress": start,
     }
     if fmt == "folder":
-        from forcevision.data.formats.folder import read_folder
+        from forcevision.data.formats.folder import FORCE_LOG_OPTIONS, read_folder
 
-        return read_folder(source, **common)
+        return read_folder(source, **common, **{k: opts.get(k) for k in FORCE_LOG_OPTIONS})
     if fmt == "rosbag":
         from forcevision.data.formats.rosbag import read_rosbag
 
+        topics = {k: v for k, v in dict(opts.get("topics") or {}).items() if k != "kinematics"}
         return read_rosbag(
             source,
-            topics=opts.get("topics"),
+            topics=topics,
             stamp=str(opts.get("stamp", "header")),
             intrinsics=opts.get("intrinsics"),
             **common,
         )
+    if fmt == "stereo":  # the stereo matcher's options and the stereo calibration: the stereo: block
+        from forcevision.data.formats.folder import FORCE_LOG_OPTIONS
+        from forcevision.data.formats.stereo import read_stereo
+
+        force_log = {k: opts.get(k) for k in FORCE_LOG_OPTIONS}
+        return read_stereo(source, **dict(opts.get("stereo") or {}), force_log=force_log, **common)
     if fmt == "video_csv":
         from forcevision.data.formats.video_csv import read_video_csv
 
@@ -104,6 +112,34 @@ def _read(fmt: str, source: Path, opts: Mapping[str, Any], start: Callable[[int]
     from forcevision.data.formats.video import read_video_recording
 
     return read_video_recording(source, video=opts.get("video"), **common)
+
+
+def _attach_robot_log(fmt: str, source: Path, rec: Recording, options: Mapping[str, Any]) -> None:
+    """The robot's log (``kinematics.csv``, or a bag's ``topics.kinematics``) resampled to the frame times:
+    robot state for the models; the two are exclusive."""
+    from forcevision.data.robot_inputs import attach_kinematics, check_kinematics_keys, read_kinematics_option
+
+    kinematics = {k: v for k, v in dict(options.get("kinematics") or {}).items() if v is not None}
+    check_kinematics_keys(kinematics)
+    bag_topics = list((options.get("topics") or {}).get("kinematics") or [])
+    if bag_topics and fmt != "rosbag":
+        raise ValueError(f"topics.kinematics: names topics of a bag, but format={fmt}; give kinematics.csv=")
+    if bag_topics and kinematics.get("csv"):
+        raise ValueError("kinematics.csv and topics.kinematics both name the robot's log; give one")
+    if kinematics.get("csv"):
+        attach_kinematics(rec, read_kinematics_option(kinematics), kinematics)
+    elif bag_topics:
+        from forcevision.data.formats.kinematics import DEFAULT_MAX_GAP_MS
+        from forcevision.data.formats.rosbag_kinematics import read_kinematics_topics
+
+        log = read_kinematics_topics(
+            source,
+            bag_topics,
+            stamp=str(options.get("stamp", "header")),
+            tools=list(kinematics["tools"]) if kinematics.get("tools") else None,
+            max_gap_ms=float(kinematics.get("max_gap_ms") or DEFAULT_MAX_GAP_MS),
+        )
+        attach_kinematics(rec, log, kinematics)
 
 
 def summarise(rec: Recording, out: Path, seconds: float) -> dict[str, Any]:
@@ -183,11 +219,7 @@ def ingest(format: str, source: str | Path, out: str | Path, **options: Any) -> 
     for key in ("view", "specimen"):
         if options.get(key) is not None:
             rec.meta[key] = options[key]
-    kinematics = dict(options.get("kinematics") or {})
-    if kinematics.get("csv"):  # the robot's log, resampled to the frame times: robot state for the models
-        from forcevision.data.robot_inputs import attach_kinematics
-
-        attach_kinematics(rec, kinematics)
+    _attach_robot_log(format, source, rec, options)
     if options.get("calibration"):
         from forcevision.data.robot_inputs import attach_calibration
 

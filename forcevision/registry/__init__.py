@@ -75,7 +75,9 @@ class Entry:
         forcevision's own components, whether it is installed from a wheel or editable from a clone)."""
         if self.distribution:
             dist = self.distribution
-        elif self.module.startswith("forcevision.") and not self.module.startswith("forcevision.user_plugins"):
+        elif self.module.startswith("forcevision.") and not self.module.startswith(
+            "forcevision.user_plugins"
+        ):
             dist = "built-in"
         else:
             dist = "not an installed distribution"

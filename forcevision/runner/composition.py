@@ -100,6 +100,8 @@ class RecordingSummary:
     approximate: bool = False
     #: the recording carries a hand-eye calibration (``meta.camera_from_specimen``)
     calibrated: bool = False
+    #: the names of its robot state's columns (``meta.state_fields``), where known
+    state_fields: tuple[str, ...] | None = None
 
 
 WHAT = {"rgb": "RGB frames", "depth": "depth frames", "state": "robot state"}
@@ -122,8 +124,17 @@ def _store_summary(folder: Path) -> RecordingSummary | None:
     n = doc.get("n_frames")
     if isinstance(n, bool) or not isinstance(n, int):
         return None  # the loader names the inconsistency
-    calibrated = isinstance((doc.get("meta") or {}).get("camera_from_specimen"), Mapping)
-    return RecordingSummary(str(doc["name"]), n, frozenset(has), f"data.root={folder}", calibrated=calibrated)
+    meta = doc.get("meta") or {}
+    calibrated = isinstance(meta.get("camera_from_specimen"), Mapping)
+    fields = meta.get("state_fields")
+    return RecordingSummary(
+        str(doc["name"]),
+        n,
+        frozenset(has),
+        f"data.root={folder}",
+        calibrated=calibrated,
+        state_fields=tuple(str(f) for f in fields) if isinstance(fields, list) else None,
+    )
 
 
 def _gao2018_summary(folder: Path) -> RecordingSummary | None:
@@ -151,7 +162,7 @@ def recording_summaries(data: Mapping[str, Any]) -> list[RecordingSummary] | Non
     root = data.get("root")
     if root is None or fmt == "synthetic":
         syn = dict(data.get("synthetic") or {})
-        from forcevision.synth.generate import generate_recordings
+        from forcevision.synth.generate import generate_recordings, synthetic_state_fields
 
         defaults = {k: p.default for k, p in inspect.signature(generate_recordings).parameters.items()}
         options = {**defaults, **syn}
@@ -160,8 +171,11 @@ def recording_summaries(data: Mapping[str, Any]) -> list[RecordingSummary] | Non
         n, count = int(options["frames"]), int(options["n_recordings"])
         preset, seed = options["preset"], options["seed"]
         has = frozenset({"rgb", "depth", "state"})
+        fields = synthetic_state_fields(int(options.get("n_tools") or 1))
         return [
-            RecordingSummary(f"synth-{preset}-{seed}-{i}", n, has, "data.synthetic", calibrated=True)
+            RecordingSummary(
+                f"synth-{preset}-{seed}-{i}", n, has, "data.synthetic", calibrated=True, state_fields=fields
+            )
             for i in range(count)
         ]
     folder = Path(str(root)).expanduser()
@@ -222,9 +236,31 @@ def best_composition(recordings: Sequence[RecordingSummary]) -> str:
     return BEST_FOR_DATA[-1][2]
 
 
+def _check_state_fields(slot: str, enc: Mapping[str, Any], recordings: Sequence[RecordingSummary]) -> None:
+    """A state encoder's columns exist in every recording's state and hold the fields it ``names``."""
+    columns = [int(c) for c in enc.get("fields") or ()]
+    names = [str(n) for n in enc.get("names") or ()]
+    for rec in recordings:
+        if rec.state_fields is None or not columns:
+            continue
+        held = [rec.state_fields[c] if c < len(rec.state_fields) else "(none)" for c in columns]
+        if (names and held != names) or "(none)" in held:
+            wants = f" as {', '.join(names)}" if names else ""
+            raise CompositionError(
+                f"model.encoders.{slot}.fields: the state encoder reads columns {columns}{wants}, but "
+                f"recording '{rec.name}' ({rec.source}) holds {', '.join(held)} there (its state: "
+                f"{', '.join(rec.state_fields)}). Choose fields= among its columns, or log what the model "
+                "reads (a shaft axis ax/ay/az needs the tool's orientation: ingest a quaternion or rotation "
+                f"with kinematics.csv=…). The best composition for what the data holds is "
+                f"{best_composition(recordings)}"
+            )
+
+
 def _check_modalities(model: Mapping[str, Any], recordings: Sequence[RecordingSummary]) -> None:
     for slot, enc in (model.get("encoders") or {}).items():
         key = _encoder_modality(enc)
+        if key == "state":
+            _check_state_fields(slot, enc, recordings)
         for need in SOURCES.get(key or "", ()):
             lacking = [r for r in recordings if need not in r.modalities]
             if not lacking:

@@ -45,6 +45,8 @@ FIELD_EXTENT = 0.16  # m, half width of the specimen-frame grid
 FIELD_SIZE = 320
 PLATE_COLOUR = (0.55, 0.56, 0.58)
 EDGE_JUMP = 0.008  # m, depth step between neighbours that the sensor drops (edge holes)
+#: called per recording with its scene (field, pose, preset, cam_c), per-frame contacts and tools
+SceneHook = Callable[[object, list, list], None]
 
 
 def make_field(rng: np.random.Generator, preset: TissuePreset) -> Field:
@@ -212,6 +214,7 @@ def _make_recording(
     force_scale: float,
     rest_fraction: float,
     progress: Callable[[int], None] | None,
+    on_scene: SceneHook | None = None,
 ) -> Recording:
     rng = np.random.default_rng([seed, index, list(PRESETS).index(preset.name)])
     n, dt = frames, 1.0 / FPS
@@ -258,6 +261,8 @@ def _make_recording(
     rgb, depth = scene.render(
         contacts, tools, np.random.default_rng([seed, index, 98]) if noise else None, progress
     )
+    if on_scene is not None:  # e.g. forcevision.synth.stereo renders a second camera of the same frames
+        on_scene(scene, contacts, tools)
 
     t0 = 1_600_000_000_000_000_000 + int(seed) * 10**12 + index * 10**10
     jitter = rng.integers(-2_000_000, 2_000_000, size=n)
@@ -269,7 +274,7 @@ def _make_recording(
     state = np.concatenate(
         [np.concatenate([bottom[j], vel[j], axis[j]], axis=1) for j in range(n_tools)], axis=1
     )
-    fields = [f"{a}{j}" for j in range(n_tools) for a in ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az")]
+    fields = list(synthetic_state_fields(n_tools))
     meta = {
         "generator": "synth",
         "preset": preset.name,
@@ -311,6 +316,15 @@ def _make_recording(
     )
 
 
+#: one tool's robot state: tip (bottom point), its velocity and the shaft's unit axis (tip to handle)
+STATE_BLOCK = ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az")
+
+
+def synthetic_state_fields(n_tools: int) -> tuple[str, ...]:
+    """The names of the synthetic robot state's columns (``meta.state_fields``) for ``n_tools`` tools."""
+    return tuple(f"{a}{j}" for j in range(n_tools) for a in STATE_BLOCK)
+
+
 def recording_plan(n_recordings: int, views: Sequence[int] | None = None) -> list[tuple[int, int, str]]:
     """(index, view, tool) per recording: views cycle fastest, tools alternate so each view sees both."""
     vs = list(range(len(VIEWS))) if views is None else [int(v) for v in views]
@@ -335,6 +349,7 @@ def generate_recordings(
     rest_fraction: float = REST_FRACTION,
     elastic: bool = False,
     progress: Callable[[int], None] | None = None,
+    on_scene: SceneHook | None = None,
 ) -> list[Recording]:
     """Generate ``n_recordings`` deterministic recordings of a preset ("liver" or "phantom") at 30 fps.
 
@@ -343,7 +358,8 @@ def generate_recordings(
     ``noise`` False gives ideal sensors (no force/depth noise, no depth holes); ``rest_fraction`` is the share
     of frames at rest before the first press; ``elastic`` True switches relaxation off (a control: same scene,
     same presses, no hysteresis). ``progress`` gets frame counts; None → the shared bar of
-    :mod:`forcevision.utils.progress` (drawn on a terminal only, never in quiet mode).
+    :mod:`forcevision.utils.progress` (drawn on a terminal only, never in quiet mode). ``on_scene(scene,
+    contacts, tools)``, if given, is called after each recording is rendered (the recordings are unchanged).
     """
     p = get_preset(preset, force_scale)
     if elastic:
@@ -373,9 +389,17 @@ def generate_recordings(
                 force_scale,
                 rest_fraction,
                 bar if progress is None else progress,
+                on_scene,
             )
             for i, view, tool in plan
         ]
 
 
-__all__ = ["Camera", "generate_recordings", "make_field", "recording_plan"]
+__all__ = [
+    "STATE_BLOCK",
+    "Camera",
+    "generate_recordings",
+    "make_field",
+    "recording_plan",
+    "synthetic_state_fields",
+]

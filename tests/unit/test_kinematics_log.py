@@ -76,11 +76,21 @@ def test_linear_motion_and_constant_rotation_are_exact_at_frame_times(tmp_path):
     assert log.positions.shape == (400, 1, 3) and log.orientations.shape == (400, 1, 4)
     f_ns, rel = _frames()
     state, fields, report = resample_kinematics(log, f_ns)
-    assert state.dtype == np.float32 and state.shape == (50, 3 + 4 + 1)
-    assert fields == ["x0", "y0", "z0", "qx0", "qy0", "qz0", "qw0", "jaw0"]
+    assert state.dtype == np.float32 and state.shape == (50, 9 + 4 + 1)
+    assert fields == ["x0", "y0", "z0", "vx0", "vy0", "vz0", "ax0", "ay0", "az0"] + [
+        "qx0", "qy0", "qz0", "qw0", "jaw0"
+    ]  # fmt: skip
     np.testing.assert_allclose(state[:, :3], _pos(rel), atol=1e-6)
-    np.testing.assert_allclose(state[:, 3:7], _quat(OMEGA * rel), atol=1e-6)
-    np.testing.assert_allclose(state[:, 7], 0.2 + 0.5 * rel, atol=1e-6)
+    # the log has no velocity: central differences of its positions (linear motion: exact)
+    np.testing.assert_allclose(state[:, 3:6], np.broadcast_to([0.02, -0.03, -0.005], (50, 3)), atol=1e-6)
+    assert report["velocity"] == "derived" and report["shaft_axis"] == "-z"
+    q = _quat(OMEGA * rel)
+    np.testing.assert_allclose(state[:, 9:13], q, atol=1e-6)
+    # the shaft axis: minus the rotation's third column (dVRK's tool z points out of the tip)
+    x, y, z, w = q.T
+    third = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    np.testing.assert_allclose(state[:, 6:9], -third, atol=1e-6)
+    np.testing.assert_allclose(state[:, 13], 0.2 + 0.5 * rel, atol=1e-6)
     assert report["rate_hz"] == pytest.approx(RATE, rel=1e-3)
     assert report["span_s"] == pytest.approx(399 / RATE, rel=1e-6)
     assert report["frames_nan"] == 0 and report["gaps_found"] == 0
@@ -92,10 +102,11 @@ def test_two_tools_fields_follow_the_contact_contract(tmp_path):
     assert log.tools == ["psm1", "psm2"]
     f_ns, rel = _frames(20)
     state, fields, _ = resample_kinematics(log, f_ns)
-    assert fields[:6] == ["x0", "y0", "z0", "x1", "y1", "z1"]
-    assert fields[6:] == [f"{a}{k}" for k in (0, 1) for a in ("qx", "qy", "qz", "qw")]
+    block = ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az")
+    assert fields[:18] == [f"{a}{k}" for k in (0, 1) for a in block]  # per tool, as the synthetic state
+    assert fields[18:] == [f"{a}{k}" for k in (0, 1) for a in ("qx", "qy", "qz", "qw")]
     for k in (0, 1):
-        np.testing.assert_allclose(state[:, 3 * k : 3 * k + 3], _pos(rel, k), atol=1e-6)
+        np.testing.assert_allclose(state[:, 9 * k : 9 * k + 3], _pos(rel, k), atol=1e-6)
     only2 = read_kinematics_csv(path, tools=["psm2"])
     assert only2.tools == ["psm2"]
     np.testing.assert_allclose(resample_kinematics(only2, f_ns)[0][:, :3], _pos(rel, 1), atol=1e-6)
@@ -145,8 +156,9 @@ def test_quaternion_sign_flips_are_made_continuous(tmp_path):
     assert np.all(np.sum(q[1:] * q[:-1], axis=1) > 0)
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0)
     f_ns, rel = _frames()
-    state, _, _ = resample_kinematics(log, f_ns)
-    np.testing.assert_allclose(state[:, 3:7], _quat(OMEGA * rel), atol=1e-6)
+    state, fields, _ = resample_kinematics(log, f_ns)
+    at = fields.index("qx0")
+    np.testing.assert_allclose(state[:, at : at + 4], _quat(OMEGA * rel), atol=1e-6)
 
 
 def test_frames_outside_the_span_and_in_gaps_get_nan_rows(tmp_path):
@@ -290,3 +302,44 @@ def test_slerp_takes_the_shorter_arc_and_hits_its_ends():
     np.testing.assert_allclose(slerp(q0, q1, 0.0), q0, atol=1e-12)
     np.testing.assert_allclose(np.abs(slerp(q0, q1, 1.0)), np.abs(q1), atol=1e-12)
     np.testing.assert_allclose(slerp(q0, q0, 0.3), q0, atol=1e-12)
+
+
+def test_a_logged_velocity_is_used_as_logged_in_the_positions_unit(tmp_path):
+    rel = np.arange(60) / RATE
+    p = _pos(rel) * 1000.0  # millimetres …
+    v = np.stack([np.sin(rel), np.cos(rel), rel], axis=1) * 1000.0  # … and mm/s, not the positions' slope
+    rows = [[int(r * 1e9), *a, *b] for r, a, b in zip(rel, p, v, strict=True)]
+    path = _write(tmp_path / "vel.csv", ["t_ns", "x", "y", "z", "vx", "vy", "vz"], rows)
+    log = read_kinematics_csv(path)
+    assert log.position_unit == "mm" and log.velocities is not None
+    f_ns = np.round(rel[5:50:4] * 1e9).astype(np.int64)
+    state, fields, report = resample_kinematics(log, f_ns)
+    assert fields == ["x0", "y0", "z0", "vx0", "vy0", "vz0"] and report["velocity"] == "log"
+    assert report["shaft_axis"] is None  # no orientation, no axis
+    np.testing.assert_allclose(state[:, 3:6], v[5:50:4] / 1000.0, atol=1e-6)
+
+
+def test_a_tool_without_a_logged_velocity_derives_its_own(tmp_path):
+    rel = np.arange(60) / RATE
+    p0, p1 = _pos(rel, 0), _pos(rel, 1)
+    v0 = np.stack([np.sin(rel), np.cos(rel), rel], axis=1)
+    header = [
+        "t_ns",
+        "psm1_x",
+        "psm1_y",
+        "psm1_z",
+        "psm1_vx",
+        "psm1_vy",
+        "psm1_vz",
+        "psm2_x",
+        "psm2_y",
+        "psm2_z",
+    ]
+    rows = [[int(r * 1e9), *a, *b, *c] for r, a, b, c in zip(rel, p0, v0, p1, strict=True)]
+    log = read_kinematics_csv(_write(tmp_path / "two.csv", header, rows), position_unit="m")
+    f_ns = np.round(rel[5:50:4] * 1e9).astype(np.int64)
+    state, fields, report = resample_kinematics(log, f_ns)
+    np.testing.assert_allclose(state[:, 3:6], v0[5:50:4], atol=1e-6)
+    slope = np.broadcast_to([0.02, -0.03, -0.01], (len(f_ns), 3))  # tool 2's linear motion
+    np.testing.assert_allclose(state[:, fields.index("vx1") : fields.index("vx1") + 3], slope, atol=1e-6)
+    assert report["velocity"] == "log for 1 of 2 tools, else derived"

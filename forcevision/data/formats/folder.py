@@ -14,6 +14,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from forcevision.data.formats.errors import FolderFormatError, UnreadableFrameError
+from forcevision.data.formats.force_log import first_frame_ns, read_force_log
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.data.sync import MAX_FORCE, MAX_STAMP_NS, SyncError, SyncResult, synchronise
 
@@ -23,14 +25,6 @@ STAMP_COLUMNS = ("t_ns", "stamp")
 FORCE_COLUMNS = ("fx", "fy", "fz")
 
 Progress = Callable[[int], None]
-
-
-class FolderFormatError(ValueError):
-    """A file of a folder/video recording is missing or malformed; the message names the file (and line)."""
-
-
-class UnreadableFrameError(FolderFormatError):
-    """An image file is truncated or cannot be decoded (``on_error=skip`` drops its frame)."""
 
 
 def read_camera(root: Path) -> tuple[Intrinsics, float]:
@@ -264,14 +258,81 @@ def drop_unreadable(rgb: np.ndarray, depth: np.ndarray, res: SyncResult, unreada
     return rgb[keep], depth[keep], SyncResult(res.indices[keep], res.force[keep], report)
 
 
+#: options of format=folder (and video) that read the force log as video_csv does (conf/ingest.yaml)
+FORCE_LOG_OPTIONS = ("force_csv", "time_column", "time_unit", "force_columns", "fps", "video_start")
+
+
+def _force_log_frame_times(
+    root: Path, n_frames: int, options: Mapping[str, Any], on_error: str
+) -> tuple[Any, np.ndarray, list[int] | None, str, str]:
+    """The force log the options describe and the frame times on its clock (frames.csv, else ``fps``)."""
+    force_csv = Path(str(options.get("force_csv") or "force.csv")).expanduser()
+    force_csv = force_csv if force_csv.is_absolute() else root / force_csv
+    log = read_force_log(
+        force_csv,
+        time_column=options.get("time_column"),
+        time_unit=str(options.get("time_unit") or "auto"),
+        force_columns=options.get("force_columns"),
+        on_error=on_error,
+    )
+    fps = options.get("fps")
+    frames_csv = root / "frames.csv"
+    if fps is None:
+        if options.get("video_start") is not None:
+            raise ValueError(
+                "video_start: sets the first frame's time when frame times come from fps=; give fps"
+            )
+        if not frames_csv.is_file():
+            raise FolderFormatError(f"missing file {frames_csv} (frame,t_ns per frame); or give fps=")
+        frame_t, lines = read_frame_stamps(frames_csv, n_frames)
+        return log, frame_t, lines, str(frames_csv), f"{frames_csv.name} (ns)"
+    if isinstance(fps, bool) or not float(fps) > 0:
+        raise ValueError(f"fps: expected frames per second > 0, got {fps!r}")
+    start, how = first_frame_ns(options.get("video_start"), log)
+    frame_t = start + np.round(np.arange(n_frames) * (1e9 / float(fps))).astype(np.int64)
+    return (
+        log,
+        frame_t,
+        None,
+        f"{root / 'rgb'} (frame index / {float(fps):g} fps)",
+        f"index / fps; start {how}",
+    )
+
+
 def sync_streams(
-    root: Path, n_frames: int, sync: Mapping[str, Any], on_error: str, rebias: Mapping[str, Any] | None
+    root: Path,
+    n_frames: int,
+    sync: Mapping[str, Any],
+    on_error: str,
+    rebias: Mapping[str, Any] | None,
+    force_log: Mapping[str, Any] | None = None,
 ):
-    """frames.csv + force.csv of ``root`` synchronised (see forcevision.data.sync)."""
-    frames_csv, force_csv = root / "frames.csv", root / "force.csv"
-    frame_t, frame_lines = read_frame_stamps(frames_csv, n_frames)
+    """frames.csv + force.csv of ``root`` synchronised (see forcevision.data.sync).
+
+    ``force_log`` (any of :data:`FORCE_LOG_OPTIONS`): the force CSV read as video_csv reads its log (its own
+    time column and unit, named or detected force columns, another file name) and, with ``fps``, frame
+    times counted from the first frame instead of frames.csv; empty → force.csv as t_ns,fx,fy,fz.
+    """
+    options = {k: v for k, v in (force_log or {}).items() if v is not None and v != "auto"}
+    unknown = sorted(set(options) - set(FORCE_LOG_OPTIONS))
+    if unknown:
+        raise ValueError(
+            f"unknown force-log option(s) {', '.join(unknown)}; valid: {', '.join(FORCE_LOG_OPTIONS)}"
+        )
     skipped: list[str] = []
-    force_t, force, force_lines = read_force_csv(force_csv, on_error, skipped)
+    notes: list[str] = []
+    if options:
+        log, frame_t, frame_lines, frame_label, how = _force_log_frame_times(
+            root, n_frames, options, on_error
+        )
+        force_t, force, force_lines, force_label = log.stamps, log.force, log.lines, str(log.path)
+        skipped = list(log.skipped)
+        notes = [log.describe(), f"frame times: {how}"]
+    else:
+        frames_csv, force_csv = root / "frames.csv", root / "force.csv"
+        frame_t, frame_lines = read_frame_stamps(frames_csv, n_frames)
+        force_t, force, force_lines = read_force_csv(force_csv, on_error, skipped)
+        frame_label, force_label = str(frames_csv), str(force_csv)
     try:
         res = synchronise(
             frame_t,
@@ -281,15 +342,15 @@ def sync_streams(
             tolerance_ms=float(sync.get("tolerance_ms", 10.0)),
             on_error=on_error,
             rebias=rebias,
-            frame_label=str(frames_csv),
-            force_label=str(force_csv),
+            frame_label=frame_label,
+            force_label=force_label,
             frame_lines=frame_lines,
             force_lines=force_lines,
         )
     except SyncError as exc:
         raise FolderFormatError(str(exc)) from None
     res.report.dropped_bad_force_row = len(skipped)
-    res.report.notes.extend(f"skipped {msg}" for msg in skipped)
+    res.report.notes.extend([*notes, *(f"skipped {msg}" for msg in skipped)])
     return frame_t, res
 
 
@@ -301,10 +362,12 @@ def read_folder(
     rebias: Mapping[str, Any] | None = None,
     name: str | None = None,
     progress: Callable[[int], Progress] | None = None,
+    **force_log: Any,
 ) -> Recording:
     """Read a folder recording; only frames with a force sample within tolerance are decoded and kept.
 
-    ``progress(total)`` may return a callback advanced once per decoded frame.
+    ``progress(total)`` may return a callback advanced once per decoded frame; ``force_log``: any of
+    :data:`FORCE_LOG_OPTIONS` (see :func:`sync_streams`).
     """
     root = Path(root)
     if not root.is_dir():
@@ -323,7 +386,7 @@ def read_folder(
             f"{root / 'rgb'} has {len(rgb_files)} frames but {root / 'depth'} has {len(depth_files)}"
             + (f" ({detail})" if detail else "")
         )
-    frame_t, res = sync_streams(root, len(rgb_files), sync or {}, on_error, rebias)
+    frame_t, res = sync_streams(root, len(rgb_files), sync or {}, on_error, rebias, force_log)
     keep = res.indices.tolist()
     tick = progress(2 * len(keep)) if progress else None
     bad: dict[int, str] = {}

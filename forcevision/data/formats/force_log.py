@@ -15,13 +15,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from forcevision.data.formats.folder import FolderFormatError
+from forcevision.data.formats.errors import FolderFormatError
 from forcevision.data.sync import MAX_FORCE
 
 __all__ = [
+    "CSV_START",
     "FORCE_COLUMN_SETS",
     "SINGLE_FORCE_COLUMNS",
     "TIME_COLUMNS",
@@ -30,6 +32,7 @@ __all__ = [
     "ForceLogError",
     "csv_delimiter",
     "csv_text",
+    "first_frame_ns",
     "detect_time_unit",
     "find_column",
     "read_force_log",
@@ -72,6 +75,10 @@ EPOCH_RANGES = {"s": (1e9, 1e10), "ms": (1e12, 1e13), "us": (1e15, 1e16), "ns": 
 INTERVAL_S = (1e-4, 1e-1)
 #: stamps (ns) are kept within ±2**62 so that differences of two stay inside int64
 MAX_ABS_NS = 2**62
+
+
+#: ``video_start`` / folder ``fps`` runs: the first frame at the log's earliest time
+CSV_START = "csv_start"
 
 
 class ForceLogError(FolderFormatError):
@@ -315,3 +322,22 @@ def read_force_log(
         force_columns={axis: None if c is None else header[c] for axis, c in fcols.items()},
         skipped=skipped,
     )
+
+
+def first_frame_ns(first_frame: Any, log: ForceLog) -> tuple[int, str]:
+    """The log-clock time (ns) of the first frame, given in the log's unit or as :data:`CSV_START`, and how
+    it was chosen (frame times counted from a frame rate need their start on the force log's clock)."""
+    if first_frame is None or first_frame == CSV_START:
+        return int(log.stamps.min()), f"{CSV_START} (first frame at the earliest time of {log.path.name})"
+    if isinstance(first_frame, bool):
+        first_frame = "invalid"
+    try:
+        value = Decimal(str(first_frame).strip())
+        if not value.is_finite():
+            raise InvalidOperation
+    except InvalidOperation:
+        raise ValueError(
+            f"video_start: expected the CSV-clock time of the first frame (a number in the CSV's unit, "
+            f"{log.time_unit}) or {CSV_START}, got {first_frame!r}"
+        ) from None
+    return to_ns(value, log.time_unit), f"given: {value} {log.time_unit}"

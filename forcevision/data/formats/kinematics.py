@@ -5,8 +5,9 @@ or ``psm1_pos_x`` … for several), optionally an orientation (a quaternion ``qx
 matrix ``r11 .. r33``) and a jaw angle (``jaw``). The time column and its unit are found as for the force
 log (:mod:`forcevision.data.formats.force_log`); positions are stored in metres, their unit read from the
 magnitude (a dVRK PSM's workspace lies within ±0.3 m, so values past 1 are millimetres) unless given.
-:func:`resample_kinematics` gives the per-frame robot state that :mod:`forcevision.data.contact` reads:
-columns ``3·k .. 3·k + 2`` are tool k's tip (fields x0, y0, z0, …), then quaternions and jaw angles.
+:func:`resample_kinematics` gives the per-frame robot state in the synthetic benchmark's layout, which the
+models read: per tool its tip, velocity and shaft axis (fields x0, y0, z0, vx0, …, az0, x1, …), then the
+quaternions and jaw angles.
 Errors name the file and the line (or the column) at fault.
 """
 
@@ -33,6 +34,7 @@ from forcevision.data.formats.force_log import (
     time_column_index,
     to_ns,
 )
+from forcevision.data.rotations import matrix_to_quaternion, quaternion_axis, sign_continuous, slerp
 
 __all__ = [
     "DEFAULT_MAX_GAP_MS",
@@ -63,6 +65,8 @@ _NOT_A_TOOL = {
 }  # fmt: skip
 _QUAT_SETS = ("q{}", "q_{}", "quat_{}", "orientation_{}", "orientation.{}")
 _JAW_NAMES = ("jaw", "jaw_angle", "gripper")
+#: a tool's tip velocity, in the positions' unit per second (dVRK measured_cv's linear part)
+_VELOCITY_SETS = ("v{}", "v_{}", "vel_{}", "velocity_{}", "linear_{}", "velocity.linear.{}")
 
 
 class KinematicsLogError(FolderFormatError):
@@ -89,6 +93,9 @@ class KinematicsLog:
     columns: dict[str, dict[str, list[str]]]
     lines: list[int]
     notes: list[str] = field(default_factory=list)
+    #: tip velocities in m/s [N, T, 3] where the log records them (vx, vy, vz columns; dVRK measured_cv);
+    #: None → derived from the positions when resampled
+    velocities: np.ndarray | None = None
 
     def describe(self) -> str:
         """One line for a report: the tools, the columns read and the units, with why."""
@@ -100,7 +107,8 @@ class KinematicsLog:
 
 
 def _tool_columns(path: Path, header: list[str], tools: list[str] | None) -> dict[str, dict[str, list[int]]]:
-    """tool name → {"position": [x, y, z], "quaternion": [x, y, z, w] | "matrix": [r11 .. r33], "jaw": [j]}."""
+    """tool name → {"position": [x, y, z], "quaternion": [x, y, z, w] | "matrix": [r11 .. r33],
+    "velocity": [vx, vy, vz], "jaw": [j]}."""
     found: dict[str, dict[str, list[int]]] = {}
     for col in header:
         m = _POSITION_X.match(col)
@@ -123,6 +131,11 @@ def _tool_columns(path: Path, header: list[str], tools: list[str] | None) -> dic
             r = [find_column(header, f"{base}r{i}{j}") for i in (1, 2, 3) for j in (1, 2, 3)]
             if all(i is not None for i in r):
                 entry["matrix"] = [int(i) for i in r if i is not None]
+        for pattern in _VELOCITY_SETS:
+            v = [find_column(header, base + pattern.format(a)) for a in "xyz"]
+            if all(i is not None for i in v):
+                entry["velocity"] = [int(i) for i in v if i is not None]
+                break
         jaw = next((i for n in _JAW_NAMES if (i := find_column(header, base + n)) is not None), None)
         if jaw is not None:
             entry["jaw"] = [jaw]
@@ -153,41 +166,6 @@ def _number(path: Path, line: int, header: list[str], row: list[str], col: int) 
             f"{path}, line {line}: column '{header[col]}' value '{cell}' is not a finite number"
         )
     return value
-
-
-def _matrix_to_quaternion(r: np.ndarray) -> np.ndarray:
-    """Rotation matrices [..., 3, 3] → unit quaternions xyzw [..., 4] (Shepperd's method, stable everywhere)."""
-    m = r.reshape(-1, 3, 3)
-    tr = np.trace(m, axis1=1, axis2=2)
-    diag = np.diagonal(m, axis1=1, axis2=2)
-    case = np.argmax(np.concatenate([tr[:, None], diag], axis=1), axis=1)
-    q = np.empty((len(m), 4))
-    for k in range(4):
-        s = case == k
-        a = m[s]
-        if k == 0:
-            w = np.sqrt(1.0 + tr[s]) / 2
-            q[s] = np.stack([(a[:, 2, 1] - a[:, 1, 2]) / (4 * w), (a[:, 0, 2] - a[:, 2, 0]) / (4 * w),
-                             (a[:, 1, 0] - a[:, 0, 1]) / (4 * w), w], axis=1)  # fmt: skip
-            continue
-        i = k - 1
-        j, n = (i + 1) % 3, (i + 2) % 3
-        v = np.sqrt(1.0 + a[:, i, i] - a[:, j, j] - a[:, n, n]) / 2
-        q[s, i] = v
-        q[s, j] = (a[:, j, i] + a[:, i, j]) / (4 * v)
-        q[s, n] = (a[:, n, i] + a[:, i, n]) / (4 * v)
-        q[s, 3] = (a[:, n, j] - a[:, j, n]) / (4 * v)
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    return q.reshape(*r.shape[:-2], 4)
-
-
-def _sign_continuous(q: np.ndarray) -> np.ndarray:
-    """Flip quaternions [N, 4] so that consecutive ones have a non-negative dot (q and −q are one rotation)."""
-    if len(q) < 2:
-        return q
-    dots = np.einsum("ij,ij->i", q[1:], q[:-1])
-    signs = np.concatenate([[1.0], np.where(dots < 0, -1.0, 1.0)])
-    return q * np.cumprod(signs)[:, None]
 
 
 def _position_unit(path: Path, positions: np.ndarray, given: str | None) -> tuple[str, str]:
@@ -273,7 +251,7 @@ def read_kinematics_csv(
                     raise KinematicsLogError(
                         f"{path}, line {lines[bad[0]]}: tool {n}'s quaternion has zero norm"
                     )
-                orientations[:, k] = _sign_continuous(q / norm[:, None])
+                orientations[:, k] = sign_continuous(q / norm[:, None])
             elif "matrix" in cols[n]:
                 r = table[:, cols[n]["matrix"]].reshape(-1, 3, 3)
                 err = np.abs(r @ r.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
@@ -284,9 +262,17 @@ def read_kinematics_csv(
                         f"{path}, line {lines[bad[0]]}: tool {n}'s rotation matrix is not orthonormal with det +1 "
                         f"(|R·Rᵀ − I|, |det − 1| up to {err[bad[0]]:.3g} > {ORTHO_TOL})"
                     )
-                orientations[:, k] = _sign_continuous(_matrix_to_quaternion(r))
+                orientations[:, k] = sign_continuous(matrix_to_quaternion(r))
             else:
                 notes.append(f"tool {n} has no orientation columns: its quaternion is NaN")
+    velocities = None
+    if any("velocity" in cols[n] for n in names):
+        velocities = np.full((len(times), len(names), 3), np.nan)
+        for k, n in enumerate(names):
+            if "velocity" in cols[n]:
+                velocities[:, k] = table[:, cols[n]["velocity"]] * POSITION_UNITS[punit]
+            else:
+                notes.append(f"tool {n} has no velocity columns: its velocity is NaN")
     jaw = None
     if any("jaw" in cols[n] for n in names):
         jaw = np.full((len(times), len(names)), np.nan)
@@ -310,39 +296,27 @@ def read_kinematics_csv(
         columns={n: {k: [header[c] for c in v] for k, v in cols[n].items()} for n in names},
         lines=lines,
         notes=notes,
+        velocities=velocities,
     )
 
 
-def slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray | float) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions [..., 4] at fractions ``w`` (0 → q0, 1 → q1), along
-    the shorter arc (q1 is negated where its dot with q0 is negative); nearly equal ends fall back to a
-    normalised lerp. The result is unit-norm."""
-    q0 = np.asarray(q0, dtype=np.float64)
-    q1 = np.asarray(q1, dtype=np.float64)
-    w = np.asarray(w, dtype=np.float64)[..., None]
-    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0, -q1, q1)
-    dot = np.clip(np.abs(dot), 0.0, 1.0)
-    theta = np.arccos(dot)
-    sin = np.sin(theta)
-    small = sin < 1e-6
-    safe = np.where(small, 1.0, sin)
-    a = np.where(small, 1.0 - w, np.sin((1.0 - w) * theta) / safe)
-    b = np.where(small, w, np.sin(w * theta) / safe)
-    out = a * q0 + b * q1
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
-
-
 def resample_kinematics(
-    log: KinematicsLog, frame_t_ns: np.ndarray, *, max_gap_ms: float = DEFAULT_MAX_GAP_MS
+    log: KinematicsLog,
+    frame_t_ns: np.ndarray,
+    *,
+    max_gap_ms: float = DEFAULT_MAX_GAP_MS,
+    shaft_axis: str = "-z",
 ) -> tuple[np.ndarray, list[str], dict[str, Any]]:
     """The robot state at each frame time: state float32 [F, D], its field names and a report.
 
-    Positions and jaw angles are interpolated linearly between the two samples around a frame, orientations
-    by slerp. Fields are x0, y0, z0, x1, … (tool k's tip in columns 3k..3k+2, as contact.py reads), then
-    qx0, qy0, qz0, qw0, …, then jaw0, …. A frame before the first or after the last sample, or strictly
-    inside an interval longer than ``max_gap_ms``, gets a NaN row; the report counts them and gives the
-    log's rate, span and gaps.
+    Per tool k, in the synthetic benchmark's layout that the models read: x{k}, y{k}, z{k} (the tip),
+    vx{k}, vy{k}, vz{k} (its velocity: the log's own where it records one, else central differences of the
+    log's positions) and, where the log has orientations, ax{k}, ay{k}, az{k} (the shaft's unit axis, tip to
+    handle, by ``shaft_axis``); after every tool's block, the quaternions qx{k} … qw{k} and the jaw angles
+    jaw{k}. Positions, velocities and jaw angles are interpolated linearly between the two samples around a
+    frame, orientations by slerp. A frame before the first or after the last sample, or strictly inside an
+    interval longer than ``max_gap_ms``, gets a NaN row; the report counts them and gives the log's rate,
+    span and gaps.
     """
     if max_gap_ms <= 0:
         raise ValueError(f"max_gap_ms must be > 0, got {max_gap_ms}")
@@ -362,16 +336,38 @@ def resample_kinematics(
         w[inside] = (f[inside] - t[i0[inside]]) / dt[inside]
     in_gap = inside & (dt > max_gap_ns) & (w > 0) & (w < 1)
     valid = inside & ~in_gap
-    fields = [f"{a}{k}" for k in range(n_tools) for a in "xyz"]
-    pos = log.positions[i0] + w[:, None, None] * (log.positions[i1] - log.positions[i0])
-    parts = [pos.reshape(len(f), 3 * n_tools)]
+
+    def linear(a: np.ndarray) -> np.ndarray:
+        return a[i0] + w.reshape(-1, *([1] * (a.ndim - 1))) * (a[i1] - a[i0])
+
+    pos = linear(log.positions)  # [F, T, 3]
+    if n > 1:
+        vel = linear(np.gradient(log.positions, t.astype(np.float64) / 1e9, axis=0))
+        velocity_source = "derived"
+    else:
+        vel, velocity_source = np.full_like(pos, np.nan), "none"
+    if log.velocities is not None:  # a tool whose log records its velocity keeps it; the others derive it
+        logged = np.isfinite(log.velocities).any(axis=(0, 2))
+        vel[:, logged] = linear(log.velocities)[:, logged]
+        velocity_source = (
+            "log" if logged.all() else f"log for {int(logged.sum())} of {n_tools} tools, else derived"
+        )
+    blocks = [pos, vel]
+    names = ["x", "y", "z", "vx", "vy", "vz"]
+    quat = None
     if log.orientations is not None:
-        fields += [f"{a}{k}" for k in range(n_tools) for a in ("qx", "qy", "qz", "qw")]
         quat = slerp(log.orientations[i0], log.orientations[i1], np.repeat(w[:, None], n_tools, axis=1))
+        blocks.append(quaternion_axis(quat, shaft_axis))
+        names += ["ax", "ay", "az"]
+    per_tool = np.concatenate(blocks, axis=2)  # [F, T, 6 or 9]
+    fields = [f"{a}{k}" for k in range(n_tools) for a in names]
+    parts = [per_tool.reshape(len(f), -1)]
+    if quat is not None:
+        fields += [f"{a}{k}" for k in range(n_tools) for a in ("qx", "qy", "qz", "qw")]
         parts.append(quat.reshape(len(f), 4 * n_tools))
     if log.jaw is not None:
         fields += [f"jaw{k}" for k in range(n_tools)]
-        parts.append(log.jaw[i0] + w[:, None] * (log.jaw[i1] - log.jaw[i0]))
+        parts.append(linear(log.jaw))
     state = np.concatenate(parts, axis=1)
     state[~valid] = np.nan
     steps = np.diff(t)
@@ -403,6 +399,8 @@ def resample_kinematics(
         "frames_nan": int((~valid).sum()),
         "time_unit": log.time_unit,
         "position_unit": log.position_unit,
+        "velocity": velocity_source,
+        "shaft_axis": shaft_axis if quat is not None else None,
         "notes": list(log.notes),
     }
     return state.astype(np.float32), fields, report

@@ -65,7 +65,7 @@ class _Stream:
     values: list[tuple[float, float, float]] = field(default_factory=list)
 
 
-def _bag_path(source: Path) -> Path:
+def bag_path(source: Path) -> Path:
     """The path rosbags opens: a ``.bag`` file, or a ROS 2 bag folder (also given via its storage file)."""
     if source.is_dir():
         if not (source / "metadata.yaml").is_file():
@@ -81,7 +81,7 @@ def _bag_path(source: Path) -> Path:
 
 
 @contextmanager
-def _open(bag: Path) -> Iterator[Any]:
+def open_bag(bag: Path) -> Iterator[Any]:
     """An open AnyReader of ``bag``; a foreign error while reading it becomes a RosbagFormatError naming it.
 
     Damaged bags surface as many exception types (rosbags' reader errors, apsw/sqlite, struct, Unicode,
@@ -105,7 +105,7 @@ def _open(bag: Path) -> Iterator[Any]:
         ) from None
 
 
-def _topic_list(reader: Any) -> str:
+def topic_list(reader: Any) -> str:
     """The bag's topics with type and message count, for error messages."""
     return ", ".join(
         f"{name} ({info.msgtype}, {info.msgcount} msgs)" for name, info in sorted(reader.topics.items())
@@ -117,7 +117,7 @@ def _connections(reader: Any, key: str, topic: str) -> list[Any]:
     conns = [c for c in reader.connections if c.topic == topic]
     if not conns:
         raise RosbagFormatError(
-            f"no topic '{topic}' (topics.{key}); its topics: {_topic_list(reader) or 'none'}"
+            f"no topic '{topic}' (topics.{key}); its topics: {topic_list(reader) or 'none'}"
         )
     types = sorted({c.msgtype for c in conns})
     if len(types) != 1 or types[0] not in TOPIC_TYPES[key]:
@@ -292,7 +292,7 @@ def read_rosbag(
     source = Path(source)
     if not source.exists():
         raise RosbagFormatError("no such file or folder")
-    bag = _bag_path(source)
+    bag = bag_path(source)
     topics = dict(topics or {})
     unknown = sorted(set(topics) - set(TOPIC_TYPES))
     missing = [k for k in REQUIRED_TOPICS if not topics.get(k)]
@@ -307,7 +307,7 @@ def read_rosbag(
     method, tol_ms = str(sync.get("method", "nearest")), float(sync.get("tolerance_ms", 10.0))
     if method not in METHODS or not tol_ms > 0:
         raise RosbagFormatError(f"sync: method must be one of {', '.join(METHODS)} and tolerance_ms > 0")
-    with _open(bag) as reader:
+    with open_bag(bag) as reader:
         conns = {k: _connections(reader, k, str(topics[k])) for k in REQUIRED_TOPICS}
         info_conns = (
             _connections(reader, "camera_info", str(topics["camera_info"]))
@@ -358,7 +358,7 @@ def read_rosbag(
         intr, intr_source = _camera_json(found[0]), str(found[0])
     keep = res.indices
     tick = progress(2 * len(keep)) if progress else None
-    with _open(bag) as reader:
+    with open_bag(bag) as reader:
         images = _decode(
             reader,
             conns_of(reader, conns),

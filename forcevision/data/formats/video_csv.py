@@ -10,14 +10,13 @@ is an empty ``[T, 0, 0]`` array, which the store keeps and compositions needing 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from forcevision.data.formats.folder import Progress, synced_recording
-from forcevision.data.formats.force_log import ForceLog, read_force_log, to_ns
+from forcevision.data.formats.force_log import CSV_START, first_frame_ns, read_force_log
 from forcevision.data.formats.video import (
     VideoFormatError,
     container_fps,
@@ -31,7 +30,6 @@ from forcevision.data.sync import SyncError, synchronise
 __all__ = ["CSV_START", "NO_DEPTH_INTRINSICS", "VideoCsvFormatError", "frame_times_ns", "read_video_csv"]
 
 #: ``video_start=csv_start``: the first frame is at the earliest time of the force CSV
-CSV_START = "csv_start"
 #: placeholder intrinsics of a recording without depth (nothing back-projects it)
 NO_DEPTH_INTRINSICS = Intrinsics(1.0, 1.0, 0.0, 0.0)
 
@@ -89,24 +87,6 @@ def frame_times_ns(path: Path, fps: float | None = None) -> tuple[np.ndarray, st
     return np.round(np.arange(len(ms)) * step).astype(np.int64), f"{why}frame index / {float(fps):g} fps"
 
 
-def _start_ns(video_start: Any, log: ForceLog) -> tuple[int, str]:
-    """The CSV-clock time (ns) of the first frame, and how it was chosen."""
-    if video_start is None or video_start == CSV_START:
-        return int(log.stamps.min()), f"{CSV_START} (first frame at the earliest time of {log.path.name})"
-    if isinstance(video_start, bool):
-        video_start = "invalid"
-    try:
-        value = Decimal(str(video_start).strip())
-        if not value.is_finite():
-            raise InvalidOperation
-    except InvalidOperation:
-        raise ValueError(
-            f"video_start: expected the CSV-clock time of the first frame (a number in the CSV's unit, "
-            f"{log.time_unit}) or {CSV_START}, got {video_start!r}"
-        ) from None
-    return to_ns(value, log.time_unit), f"given: {value} {log.time_unit}"
-
-
 def _span(a: int, b: int, unit: str) -> str:
     scale = {"ns": 1, "us": 1e3, "ms": 1e6, "s": 1e9}[unit]
     return f"{a / scale:.6g}..{b / scale:.6g} {unit} ({(b - a) / 1e9:.3f} s long)"
@@ -147,7 +127,7 @@ def read_video_csv(
         csv_path, time_column=time_column, time_unit=time_unit, force_columns=force_columns, on_error=on_error
     )
     rel, times_from = frame_times_ns(path, fps)
-    start, start_how = _start_ns(video_start, log)
+    start, start_how = first_frame_ns(video_start, log)
     frame_t = rel + start
     sync = dict(sync or {})
     tol = int(round(float(sync.get("tolerance_ms", 10.0)) * 1e6))

@@ -20,7 +20,10 @@ __all__ = ["StateEncoder"]
 @ENCODERS.register("state")
 class StateEncoder(FreezableMixin, Encoder):
     """``[N, S]`` state → its ``fields`` (column indices), then BatchNorm and ``hidden`` Linear+ReLU layers if
-    any (without them the fields pass through and the staged standardiser scales them)."""
+    any (without them the fields pass through and the staged standardiser scales them).
+
+    ``names``: what those columns must hold (``meta.state_fields``, e.g. vx0, ax0); a run refuses a
+    recording whose columns hold other fields, before training (runner/composition.py)."""
 
     input_key = "state"
 
@@ -29,11 +32,17 @@ class StateEncoder(FreezableMixin, Encoder):
         fields: Sequence[int] = (0, 1, 2),
         hidden: Sequence[int] = (),
         freeze: bool = False,
+        names: Sequence[str] | None = None,
     ) -> None:
         super().__init__()
         self.fields = [int(f) for f in fields]
         if not self.fields or min(self.fields) < 0:
             raise ValueError(f"state: 'fields' must be non-negative column indices, got {list(fields)}")
+        self.names = None if names is None else [str(n) for n in names]
+        if self.names is not None and len(self.names) != len(self.fields):
+            raise ValueError(
+                f"state: 'names' {self.names} must name each of the fields {self.fields}, one name each"
+            )
         d = len(self.fields)
         # an MLP gets its input standardised by BatchNorm (raw states sit far from 0 in their units)
         layers: list[nn.Module] = [nn.BatchNorm1d(d, eps=1e-10)] if hidden else []  # metres: var ~1e-4
