@@ -115,14 +115,35 @@ def configuration_reference(conf: Path | None = None) -> str:
     return "\n".join(out) + "\n"
 
 
+#: the README section that says which experiment fits which data, repeated on the experiments page
+FITS_YOUR_DATA = "## Which experiment fits your data"
+
+
+def fits_your_data(readme: Path) -> list[str]:
+    """The README's "which experiment fits your data" section (its table of data → composition, with the
+    measured × median), as lines; empty where there is no README (an installed wheel)."""
+    if not readme.is_file():
+        return []
+    lines = readme.read_text(encoding="utf-8").splitlines()
+    if FITS_YOUR_DATA not in lines:
+        return []
+    start = lines.index(FITS_YOUR_DATA)
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    return [line.replace("](docs/", "](") for line in lines[start:end]]
+
+
 def experiments_reference(conf: Path | None = None) -> str:
-    """Markdown: every ``experiment=`` with its description and the file that composes it."""
+    """Markdown: which experiment fits which data (the README's table), then every ``experiment=`` with its
+    description and the file that composes it."""
     conf = conf or config_dir()
     out = [
         "# Experiments",
         "",
         "Each is a small diff over `conf/train.yaml`: `python -m forcevision experiment=<name>`. Generated "
         "from `conf/experiment/` when the site is built. Measured results are in [Results](results.md).",
+        "",
+        *fits_your_data(conf.parent / "README.md"),
+        "## Every experiment",
         "",
         "| experiment | what |",
         "| --- | --- |",

@@ -154,9 +154,10 @@ def readme_problems(text: str) -> list[str]:
     results = [h for h in headers if _has(h, "mae", "median", "seeds", "command") and "r" in h]
     if not results:
         problems.append("no results table (header with MAE, × median, r, seeds, command)")
-    if not [h for h in headers if _has(h, "data you have", "command")]:
+    if not [h for h in headers if _has(h, "recording holds", "synthetic", "real sample", "command")]:
         problems.append(
-            "no table 'the data you have → the experiment to run' (header with 'data you have', command)"
+            "no table 'what the recording holds → the composition to run' (header with 'recording holds', "
+            "× median on synthetic and on the real sample, command)"
         )
     if "experiment=rpctcn_liver" not in text:
         problems.append("the paper's composition, experiment=rpctcn_liver, is not named")
@@ -226,3 +227,19 @@ def test_the_comment_check_reads_comments_only():
         "coverage: 0.9     # nominal share of frames inside\n"
     )
     assert [n for n, _ in dated_comments(text)] == [1, 2, 4]
+
+
+def test_the_data_to_experiment_table_is_on_the_experiments_page_and_names_each_refusal_suggestion():
+    """The README's "which experiment fits your data" table is repeated on the site's experiments page, and
+    every composition a refusal suggests (BEST_FOR_DATA) is a row of it, so the two never disagree."""
+    from forcevision.docsite.reference import experiments_reference, fits_your_data
+    from forcevision.runner.composition import BEST_FOR_DATA
+
+    table = "\n".join(fits_your_data(ROOT / "README.md"))
+    assert (
+        "| the recording holds | composition | × median, synthetic liver | × median, real sample |" in table
+    )
+    assert table in experiments_reference()
+    for _, _, overrides in BEST_FOR_DATA:
+        assert f"`python -m forcevision {overrides} data.root=<stores>`" in table, overrides
+    assert fits_your_data(ROOT / "missing.md") == []
