@@ -13,6 +13,7 @@ split:
   fractions: [0.7, 0.1, 0.2]  # by_recording/by_meta: only train:val matters, for the val block (see below)
   seed: 0
   gap: null          # targets dropped between blocks; null → max(window - 1, 2 * data.margin)
+  held_out: null     # blocked: whole recordings added to test, N (the last N) or names; null → none
   # a share of the end of every val block (per recording) held out as the calib split, which no checkpoint
   # selection or early stopping sees, for intervals.calibrate_on=calib (e.g. 0.5); 0 → none
   calibration: 0.0

@@ -243,6 +243,30 @@ def _held_out_by_meta(
     return test_idx, val_idx
 
 
+def held_out_recordings(recordings: Sequence[Recording], held_out: Any) -> set[int]:
+    """The indices ``data.split.held_out`` names: null → none, N → the last N recordings, names → those.
+
+    At least one recording must stay for training; an unknown name is refused with the recordings' names."""
+    if held_out is None:
+        return set()
+    n = len(recordings)
+    if isinstance(held_out, int) and not isinstance(held_out, bool):
+        if not 0 <= held_out < n:
+            raise ValueError(
+                f"data.split.held_out: {held_out} recordings held out of {n}; keep at least one for training"
+            )
+        return set(range(n - held_out, n))
+    names = [r.name for r in recordings]
+    wanted = [str(v) for v in _as_list(held_out)]
+    unknown = [w for w in wanted if w not in names]
+    if unknown:
+        raise ValueError(f"data.split.held_out: no recording named {unknown}; the recordings are {names}")
+    idx = {names.index(w) for w in wanted}
+    if len(idx) == n:
+        raise ValueError("data.split.held_out: every recording is held out; keep at least one for training")
+    return idx
+
+
 def split_recordings(
     recordings: list[Recording],
     spec: WindowSpec,
@@ -259,6 +283,7 @@ def split_recordings(
     test_values: Any = None,
     val_values: Any = None,
     calibration: float = 0.0,
+    held_out: Any = None,
 ) -> dict[str, list[tuple[int, np.ndarray]]]:
     """Split the recordings' window targets; returns per split (train, val, calib, test) a list of
     (recording index, targets).
@@ -266,7 +291,9 @@ def split_recordings(
     ``method``:
 
     - "blocked" (default): per recording train | gap | val | gap | test (default gap = max(window length - 1, 2·margin),
-      so windows of different splits share no frame; default fractions 0.7/0.1/0.2);
+      so windows of different splits share no frame; default fractions 0.7/0.1/0.2); ``held_out`` (a count: the
+      last N recordings, or names) adds whole recordings to test, so that test holds presses no training
+      recording made as well as the later blocks of those it did;
     - "random": the paper's seeded random split per recording (seed combined with the recording index;
       default fractions 0.8/0.05/0.15);
     - "by_recording": whole recordings are test — ``test`` (names) or ``leave_out`` (one index or name,
@@ -295,8 +322,15 @@ def split_recordings(
     g = max(spec.length - 1, 2 * margin) if gap is None else gap
     out: dict[str, list[tuple[int, np.ndarray]]] = {k: [] for k in SPLITS}
     targets = [spec.targets(len(rec), margin) for rec in recordings]
+    if held_out is not None and method != "blocked":
+        raise ValueError(f"data.split.held_out is only used by method 'blocked', not {method!r}")
+    whole = held_out_recordings(recordings, held_out)
     if method in ("blocked", "random"):
         for i, rec in enumerate(recordings):
+            if i in whole:
+                if len(targets[i]):
+                    out["test"].append((i, targets[i]))
+                continue
             if method == "blocked":
                 parts = blocked_split(targets[i], fractions or BLOCKED_FRACTIONS, gap=g, name=rec.name)
             else:

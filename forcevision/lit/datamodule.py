@@ -29,7 +29,7 @@ DEPTH_KEYS = frozenset({"depth", "deformation", "indentation", "points"})
 #: data.split keys of the by_recording / by_meta methods, passed on to split_recordings as they are
 HELD_OUT_KEYS = ("test", "val", "leave_out", "key", "test_values", "val_values")
 #: keys of the data.split config node: five common to all methods, then the held-out-recording options
-SPLIT_KEYS = ("method", "fractions", "seed", "gap", "calibration", *HELD_OUT_KEYS)
+SPLIT_KEYS = ("method", "fractions", "seed", "gap", "calibration", "held_out", *HELD_OUT_KEYS)
 
 
 class ForceDataModule(L.LightningDataModule):
@@ -150,6 +150,7 @@ class ForceDataModule(L.LightningDataModule):
             seed=int(split.get("seed") or 0),
             gap=None if gap is None else int(gap),
             calibration=float(split.get("calibration") or 0.0),
+            held_out=split.get("held_out"),
             **{k: split.get(k) for k in HELD_OUT_KEYS},
         )
         self._drop_nonfinite_inputs()

@@ -33,9 +33,19 @@ def _train(tmp_path: Path, name: str, overrides: list[str]) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
+def benchmark() -> dict:
+    """The default synthetic benchmark's generator options (conf/synthetic/benchmark.yaml, liver)."""
+    from omegaconf import OmegaConf
+
+    from forcevision.utils.paths import config_dir
+
+    options = OmegaConf.to_container(OmegaConf.load(config_dir() / "synthetic" / "benchmark.yaml"))
+    return {**options, "preset": "liver"}
+
+
 def _stores(tmp_path: Path, layout: str) -> Path:
     root = tmp_path / layout
-    for rec in generate_recordings(preset="liver"):
+    for rec in generate_recordings(**benchmark()):
         if layout == "store":
             write_layout(rec, root / "store", "store")
             continue
