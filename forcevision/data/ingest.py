@@ -165,8 +165,24 @@ def summarise(rec: Recording, out: Path, seconds: float) -> dict[str, Any]:
         "sync_error_ms": {k: rep.get(f"error_ms_{k}") for k in ("p50", "p95", "max")},
         "sync_method": rep.get("method"),
         "rebias": rep.get("rebias"),
+        "robot": _robot_line(rec.meta),
         "seconds": round(seconds, 3),
     }
+
+
+def _robot_line(meta: Mapping[str, Any]) -> str | None:
+    """One line on the robot state and calibration ingest attached (None when there are neither)."""
+    kin, parts = meta.get("kinematics") or {}, []
+    if kin:
+        rate = kin.get("rate_hz")
+        parts.append(
+            f"{', '.join(kin.get('tools') or [])} at {rate:.0f} Hz, velocity {kin.get('velocity')}"
+            if rate
+            else ", ".join(kin.get("tools") or [])
+        )
+    if meta.get("camera_from_specimen"):
+        parts.append(f"calibration {Path(str(meta.get('calibration_source', '?'))).name}")
+    return "; ".join(parts) or None
 
 
 def print_summary(summary: Mapping[str, Any]) -> None:
@@ -192,6 +208,8 @@ def print_summary(summary: Mapping[str, Any]) -> None:
     table.add_row("force max (x, y, z) N", fmt(summary["force_max"]))
     table.add_row("sync error p50/p95/max ms", " / ".join(fmt(v) for v in summary["sync_error_ms"].values()))
     table.add_row("rebias offset", fmt(summary["rebias"]))
+    if summary.get("robot"):
+        table.add_row("robot state / calibration", summary["robot"])
     table.add_row("seconds", fmt(summary["seconds"]))
     Console().print(table)
 
