@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from forcevision.data.ingest import ingest
@@ -53,6 +54,33 @@ def _stores(tmp_path: Path, layout: str) -> Path:
         fmt, source = options.pop("format"), options.pop("source")
         ingest(fmt, source, root / "store" / rec.name, show=False, **options)
     return root / "store"
+
+
+@pytest.mark.slow
+def test_every_layout_at_full_size_ingests_back_to_the_benchmark(tmp_path: Path) -> None:
+    """The arrays the models read, for the whole default benchmark: exact for store, folder and rosbag (ROS 2
+    and ROS 1), within the codec's error for video_csv (RGB only)."""
+    from tests.unit.test_synth_layouts import VIDEO_MEAN_ABS_RGB, _assert_same_recording, _ingest_layout
+
+    layouts = ["folder", "video_csv"]
+    try:
+        import rosbags  # noqa: F401
+
+        layouts += ["rosbag-2", "rosbag-1"]
+    except ImportError:
+        pass
+    for rec in generate_recordings(**benchmark()):
+        for layout in layouts:
+            name, _, version = layout.partition("-")
+            got = _ingest_layout(
+                rec, name, tmp_path / layout, **({"ros_version": int(version)} if version else {})
+            )
+            if name == "video_csv":
+                err = np.abs(got.rgb.astype(np.int16) - rec.rgb.astype(np.int16)).mean()
+                print(f"{rec.name} video_csv mean |RGB error| {err:.2f}")
+                assert err <= VIDEO_MEAN_ABS_RGB and np.array_equal(got.force, rec.force)
+            else:
+                _assert_same_recording(got, rec)
 
 
 @pytest.mark.slow
