@@ -54,14 +54,22 @@ kinematics:          # the robot's kinematics log (any layout with frame times),
   shaft_axis: -z     # the tool-frame axis from the tip up the shaft (dVRK: z points out of the tip → -z)
 calibration: null    # a hand-eye calibration file: camera_from_robot (4×4) in JSON, YAML or OpenCV FileStorage,
                      #   optional intrinsics (K) and depth_scale
+                     #   | estimate: registered from the tool tips found in the depth frames to the kinematics' tips
+                     #   (RANSAC + Kabsch; forcevision/data/handeye.py), its residual and inliers in meta.json
+estimate:            # calibration=estimate: the registration's options (null → its defaults)
+  tip_radius: null   # m, the tool tip's radius (the located point is its sphere's centre); null → meta.tool_radius, else 5 mm
+  kinematic_point: auto  # centre | bottom: which point of the tip the kinematics give; auto → bottom where
+                     #   meta.state_frame says so (the synthetic benchmark), else centre
+  inlier_mm: null    # RANSAC inlier distance (2 mm)
+  min_frames: null   # fewer located frames than this: refused (30)
+  max_residual_mm: null  # an RMS residual over inliers above this: refused (2 mm)
 stereo:              # stereo: left/ + right/ frames (or left.mp4 + right.mp4) → depth by semi-global matching,
                      #   registered to the left camera (forcevision/data/stereo_depth.py, docs/data-format.md)
   calibration: null  # the stereo calibration (OpenCV FileStorage YAML: K1 D1 K2 D2 R T, image size);
                      #   null → SOURCE/stereo.yaml
   t_unit: auto       # T's unit: m | mm | auto (the file's T_unit, else |T| > 0.5 → mm)
   min_disparity: 0   # px: smallest disparity searched (the farthest depth, f·B / min_disparity)
-  num_disparities: 64  # px searched above min_disparity, a multiple of 16; the left image's first
-                     #   min_disparity + num_disparities columns get no depth
+  num_disparities: 64  # px searched above min_disparity, a multiple of 16 (the nearest depth: f·B / (min + num))
   depth_range: null  # [near, far] metres → min_disparity and num_disparities from f·B / depth (overrides both)
   block_size: 5      # px, odd: the matched block's side
   uniqueness_ratio: 10  # %: the best match must beat the second best by this margin, else invalid

@@ -43,6 +43,7 @@ OPTIONS = (
     "kinematics",
     "calibration",
     "stereo",
+    "estimate",
 )
 
 
@@ -238,7 +239,17 @@ def ingest(format: str, source: str | Path, out: str | Path, **options: Any) -> 
         if options.get(key) is not None:
             rec.meta[key] = options[key]
     _attach_robot_log(format, source, rec, options)
-    if options.get("calibration"):
+    if options.get("calibration") == "estimate":  # registered from the depth-located tool tips
+        from forcevision.data.handeye import attach_estimated_calibration
+
+        if rec.state is None:
+            raise ValueError(
+                "calibration=estimate registers the tool tips seen in depth to the kinematics' tips: give the "
+                "robot's log (kinematics.csv= or topics.kinematics=)"
+            )
+        given = {k: v for k, v in dict(options.get("estimate") or {}).items() if v is not None}
+        attach_estimated_calibration(rec, **given)
+    elif options.get("calibration"):
         from forcevision.data.robot_inputs import attach_calibration
 
         attach_calibration(rec, options["calibration"])

@@ -157,3 +157,33 @@ def test_the_main_job_on_ingested_folders_gives_the_in_memory_metrics(tmp_path):
     assert ingested["baselines"]["median"]["test"]["mae"] == pytest.approx(
         in_memory["baselines"]["median"]["test"]["mae"], rel=1e-9
     )
+
+
+def test_ingest_estimates_the_calibration_a_folder_lacks(tmp_path):
+    """``ingest … calibration=estimate``: a lab without a hand-eye calibration gets one registered from the
+    tool tips in its depth frames, within 1° and 2 mm of the truth, with the evidence in meta.json."""
+    from forcevision.data.handeye import rotation_error_deg
+
+    rec = generate_recordings(n_recordings=1, frames=150)[0]
+    source = write_layout(rec, tmp_path / "raw", "folder")
+    options = ingest_options("folder", rec, source)
+    options["calibration"] = "estimate"
+    # what a lab knows of its tool: the tip's radius, and that its kinematics give the tip's lowest point
+    options["estimate"] = {"tip_radius": rec.meta["tool_radius"], "kinematic_point": "bottom"}
+    fmt, src = options.pop("format"), options.pop("source")
+    store, summary = ingest(fmt, src, tmp_path / "store", show=False, **options)
+    got = open_store(store)
+    assert got.meta["calibration_source"] == "estimate" and "estimate" in summary["robot"]
+    evidence = got.meta["calibration_estimate"]
+    assert evidence["inliers"] >= 30 and evidence["residual_mm"] <= 2.0
+    est, true = got.meta["camera_from_specimen"], rec.meta["camera_from_specimen"]
+    rot = rotation_error_deg(np.asarray(est["axes"]), np.asarray(true["axes"]))
+    shift_mm = 1000 * np.linalg.norm(np.asarray(est["origin"]) - np.asarray(true["origin"]))
+    assert rot <= 1.0 and shift_mm <= 2.0, (rot, shift_mm)
+
+
+def test_estimate_without_kinematics_is_refused(small_recording, tmp_path):
+    source = write_layout(small_recording, tmp_path / "raw", "folder")
+    with pytest.raises(ValueError, match=r"calibration=estimate .* give the robot's log"):
+        ingest("folder", source, tmp_path / "store", show=False, calibration="estimate")
+    assert not (tmp_path / "store").exists()
