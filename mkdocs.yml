@@ -37,6 +37,7 @@ nav:
       - Synthetic benchmark: synthetic.md
       - Experiments: experiments.md
       - Results: results.md
+      - Own recordings: own-recordings.md
       - Performance: performance.md
   - Notes (the dated record):
       - Index: notes/index.md
