@@ -67,7 +67,8 @@ def _hash_arrays(h: hashlib._Hash, *arrays: np.ndarray) -> None:
 
 
 def recording_fingerprint(recording: Recording) -> str:
-    """A content hash of a recording (stamps, force, a sample of frames, geometry) for cache keys."""
+    """A content hash of a recording (stamps, force, a sample of frames, state, geometry, hand-eye pose) for
+    cache keys."""
     h = hashlib.blake2b(digest_size=12)
     h.update(
         json.dumps(
@@ -82,11 +83,16 @@ def recording_fingerprint(recording: Recording) -> str:
                     if recording.meta.get("depth_glitches_repaired")
                     else []
                 ),
-            ]
+                # indentation features read the hand-eye pose: another calibration, other features
+                (recording.meta or {}).get("camera_from_specimen"),
+            ],
+            default=lambda value: np.asarray(value).tolist(),  # a pose given as numpy arrays
         ).encode()
     )
     step = max(1, len(recording) // 16)
     _hash_arrays(h, recording.t, recording.force, recording.rgb[::step], recording.depth[::step])
+    if recording.state is not None:  # state and indentation features read all of it
+        _hash_arrays(h, recording.state)
     return h.hexdigest()
 
 

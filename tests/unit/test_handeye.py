@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from forcevision.data.features import recording_fingerprint
 from forcevision.data.handeye import (
     HandEyeError,
     attach_estimated_calibration,
@@ -175,3 +176,12 @@ def test_kabsch_and_ransac_on_bad_input():
     reflected = np.random.default_rng(0).normal(size=(10, 3))
     rot, _ = kabsch(reflected, reflected * np.array([1.0, 1.0, -1.0]))
     assert np.isclose(np.linalg.det(rot), 1.0)
+
+
+def test_the_feature_cache_keys_the_calibration_and_the_state(recordings, tracks):
+    """An estimated calibration must not reuse the indentation features cached for the true one."""
+    rec = recordings[0]
+    estimated = attach_estimated_calibration(dataclasses.replace(rec, meta=dict(rec.meta)), track=tracks[0])
+    assert recording_fingerprint(estimated) != recording_fingerprint(rec)
+    moved = dataclasses.replace(rec, state=rec.state + np.float32(0.001))
+    assert recording_fingerprint(moved) != recording_fingerprint(rec)
