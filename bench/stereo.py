@@ -7,8 +7,9 @@ default synthetic liver benchmark, and what depth-reading models make of it.
 
 ``depth``: per baseline and recording, the median |stereo − true| depth over the tissue's valid pixels (mm),
 the share of tissue pixels with a depth, the dimple's error (median |(stereo − stereo rest) − (true − true
-rest)| where the tissue is pushed > 1 mm below its rest depth, on frames with ≥ 20 such pixels: what a
-deformation reader sees), and the matcher's frames/s (one thread; median over the frames of
+rest)| where the tissue is pushed > 1 mm below its rest depth and no tool hovered at rest, on frames with
+≥ 20 such pixels: what a deformation reader sees; ``dimple_depth_mm`` is the median push there, the error of
+a depth that shows no dimple at all), and the matcher's frames/s (one thread; median over the frames of
 the time of :meth:`StereoRig.depth`), on every ``--every``-th frame of the benchmark (conf/synthetic/
 benchmark.yaml, liver, 6 × 400 frames, 224² RGB). ``stores``: DIR/sensor holds the benchmark as generated
 (the Kinect-style depth camera, 151²), DIR/true the same recordings with the noise-free depth on the left RGB
@@ -59,7 +60,7 @@ def depth(baselines: list[float], every: int) -> dict[str, Any]:
             rest_stereo = np.median([rig.depth(rec.rgb[i], pair.right[i])[0] for i in rest], axis=0)
             rest_true = np.median(pair.true_depth[list(rest)], axis=0)
             clear = pair.tissue[list(rest)].all(axis=0)  # tissue in every rest frame: no tool hovered there
-            errors, shares, seconds, dimple = [], [], [], []
+            errors, shares, seconds, dimple, pushed_mm = [], [], [], [], []
             for i in range(0, len(rec), every):
                 start = time.perf_counter()
                 d, ok = rig.depth(rec.rgb[i], pair.right[i])
@@ -72,6 +73,7 @@ def depth(baselines: list[float], every: int) -> dict[str, Any]:
                 pit = (pushed > 1e-3) & pair.tissue[i] & clear & ok & (rest_stereo > 0)
                 if pit.sum() >= 20:
                     dimple.append(float(np.median(np.abs(d - rest_stereo - pushed)[pit])) * 1e3)
+                    pushed_mm.append(float(np.median(pushed[pit])) * 1e3)
             rows.append(
                 {
                     "recording": rec.name,
@@ -79,6 +81,7 @@ def depth(baselines: list[float], every: int) -> dict[str, Any]:
                     "median_error_mm": round(float(np.median(errors)), 3),
                     "tissue_valid_share": round(float(np.median(shares)), 3),
                     "dimple_error_mm": round(float(np.median(dimple)), 3) if dimple else None,
+                    "dimple_depth_mm": round(float(np.median(pushed_mm)), 3) if dimple else None,
                     "dimple_frames": len(dimple),
                     "frames_per_s": round(1.0 / float(np.median(seconds)), 1),
                 }
@@ -88,6 +91,7 @@ def depth(baselines: list[float], every: int) -> dict[str, Any]:
             "median_error_mm": float(np.median([r["median_error_mm"] for r in rows])),
             "tissue_valid_share": float(np.median([r["tissue_valid_share"] for r in rows])),
             "dimple_error_mm": float(np.median([r["dimple_error_mm"] for r in rows if r["dimple_error_mm"]])),
+            "dimple_depth_mm": float(np.median([r["dimple_depth_mm"] for r in rows if r["dimple_depth_mm"]])),
             "frames_per_s": float(np.median([r["frames_per_s"] for r in rows])),
             "params": StereoRig(pair.calibration).report()["params"],
         }

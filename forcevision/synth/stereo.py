@@ -44,7 +44,7 @@ __all__ = [
 DA_VINCI_BASELINE = 0.005
 #: metres between the two eyes here: the da Vinci's 5 mm at ~10 cm scaled to the benchmark's 0.775 m working
 #: distance, so the disparities (~45 px) and the depth per pixel of disparity (~2 % of the depth) are an
-#: endoscope's. The literal 5 mm gives ~6 px of disparity at 0.775 m: 15-30 mm median depth error
+#: endoscope's. The literal 5 mm gives ~6 px of disparity at 0.775 m: 20-30 mm median depth error
 #: (bench/stereo.py)
 DEFAULT_BASELINE = 0.04
 #: m: a surface point higher than this above the plate belongs to the specimen
