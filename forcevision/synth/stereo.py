@@ -34,6 +34,7 @@ __all__ = [
     "StereoPair",
     "generate_stereo_recordings",
     "render_stereo_view",
+    "stereo_ingest_options",
     "synthetic_calibration",
     "with_stereo_depth",
     "with_true_depth",
@@ -205,6 +206,15 @@ def write_stereo_layout(
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
+
+
+def stereo_ingest_options(rec: Recording, source: Path) -> dict[str, Any]:
+    """The ``ingest`` arguments that read a :func:`write_stereo_layout` folder back (what a lab would type)."""
+    options: dict[str, Any] = {"format": "stereo", "source": str(source), "name": rec.name}
+    if (source / "kinematics.csv").is_file():
+        options["kinematics"] = {"csv": str(source / "kinematics.csv")}
+        options["calibration"] = str(source / "camera_from_robot.json")
+    return options
 
 
 def _with_depth(pair: StereoPair, depth_mm: np.ndarray, source: str, **meta: Any) -> Recording:

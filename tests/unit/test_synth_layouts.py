@@ -187,3 +187,25 @@ def test_estimate_without_kinematics_is_refused(small_recording, tmp_path):
     with pytest.raises(ValueError, match=r"calibration=estimate .* give the robot's log"):
         ingest("folder", source, tmp_path / "store", show=False, calibration="estimate")
     assert not (tmp_path / "store").exists()
+
+
+def test_synth_writes_a_stereo_endoscope_layout_whose_printed_command_ingests_it(tmp_path, capsys):
+    """``synth layout=stereo``: left/right eyes and stereo.yaml (no depth); the ingest line it prints reads
+    the recording back with the depth computed from the pair, the robot state and the calibration."""
+    from forcevision.cli.synth import main as synth_main
+
+    out = tmp_path / "raw"
+    assert synth_main([f"out={out}", "layout=stereo", "n_recordings=1", "frames=12", "rgb_size=96", "quiet=true"]) == 0
+    line = next(x.strip() for x in capsys.readouterr().out.splitlines() if "ingest format=stereo" in x)
+    args = dict(a.split("=", 1) for a in line.split()[4:])
+    source = Path(args.pop("source"))
+    assert {p.name for p in source.iterdir()} >= {"left", "right", "stereo.yaml", "force.csv"}
+    assert not (source / "depth").exists()
+    options = {"name": args.pop("name"), "calibration": args.pop("calibration")}
+    options["kinematics"] = {"csv": args.pop("kinematics.csv")}
+    store, _ = ingest(args.pop("format"), source, Path(args.pop("out")), show=False, **options)
+    assert not args, f"unread ingest arguments {args}"
+    got = open_store(store)
+    assert len(got) == 12 and got.depth.shape[1:] == got.rgb.shape[1:3]
+    assert (got.depth > 0).mean() > 0.5  # depth from the pair over most of the frame
+    assert got.meta["state_fields"][:3] == ["x0", "y0", "z0"] and "camera_from_specimen" in got.meta
