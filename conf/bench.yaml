@@ -1,15 +1,23 @@
-# usage: python -m forcevision bench [quick=true] [out=FILE.json] [docs=docs/performance.md] [key=value …]
+# usage: python -m forcevision bench [quick=true] [threads=N] [device=cuda] [out=FILE.json] [docs=docs/performance.md]
 # One inference benchmark: encode once per frame vs once per window, the sequence-level TCN,
-# all-in streaming fps (lite0 + PointNet + causal TCN; the paper's VGG16 RPC-TCN), VGG16 against the bf16
-# matmul rate, ONNX agreement and latency. Side by side in one run: read the ratios, not the absolute times.
+# all-in streaming fps (lite0 + PointNet + causal TCN; the paper's VGG16 RPC-TCN), VGG16 against this CPU's
+# matmul rate at the precision it ran at (auto: bf16 only where native), ONNX agreement and latency. Side by
+# side in one run: read the ratios, not the absolute times.
 source: ../shared/data/gao2018-liver-1-1   # gao2018 recording whose PNGs the streams decode; missing → synthetic (said)
 frames: 140          # frames streamed per composition (the first 20 warm up and are not counted)
 extract_frames: 80   # frames of the once-per-frame vs once-per-window comparison
 quick: false         # true → tiny sizes (a smoke run of every measurement, numbers meaningless)
 pipelined: true      # also time the pipelined streams (forcevision.benchmarks.stream.PIPELINE_CONFIGS)
 threads: null        # torch CPU threads; null → torch's default
-out: null            # the results (JSON, with the machine's record); null → bench.json in the run dir (hydra.run.dir)
-docs: null           # a markdown file whose <!-- bench:start --> … <!-- bench:end --> section gets the tables
+budget_s: 20         # seconds one measurement may take: past it, fewer repeats or frames of the same work (at least
+                     # one repeat, 20 timed frames), so the bench fits a slow CPU (an AVX2-only one emulates bf16);
+                     # null → every repeat and frame
+device: cpu          # cpu | cuda: cuda also measures the matmul rates, VGG16 and the streams on the GPU (an error
+                     # on a machine without one)
+out: null            # the results (JSON, with the machine's record and the bench's wall time); null → bench.json in
+                     # the run dir (hydra.run.dir), never in docs/
+docs: null           # a markdown file that gets the tables in this CPU kind's section (<!-- bench:start CPU (ISA) -->
+                     # … <!-- bench:end CPU (ISA) -->, added when missing; other CPU kinds' sections are kept)
 
 hydra:
   run:

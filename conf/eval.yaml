@@ -12,7 +12,8 @@ ckpt_path: ???
 accelerator: auto
 extract:
   batch_size: 8
-  precision: null    # null → the precision the checkpoint was trained with (its features)
+  precision: null    # null → the precision the checkpoint was trained with (its features); auto | 32 | bf16 | int8
+                     # (int8: image encoders as int8 graphs calibrated on 32 training frames, kept in paths.cache_dir/int8)
   device: auto
   num_workers: 0
   cache: false

@@ -23,7 +23,7 @@ trace_s: 5.0         # seconds of force history in the overlay's scrolling trace
 overlay: true        # write overlay.mp4 (a MJPG overlay.avi where the mp4 writer cannot open); false: skip it
 extract:             # each frame is encoded once
   batch_size: 8
-  precision: null    # null → the precision the checkpoint was trained with (its features)
+  precision: null    # null → the precision the checkpoint was trained with (its features); auto | 32 | bf16 | int8
   device: auto       # auto | cpu | cuda; the head runs there too
   num_workers: 0
 metrics:             # sources with forces only (metrics.json, scored like forcevision.cli.eval)

@@ -14,8 +14,12 @@ max_frames: null     # stop after N frames; null → the whole recording
 rest_frames: null    # deformation / indentation / displacement / rgb_change inputs: the rest depth (rest image) is
                      # the per-pixel median of the first N frames; null → of all frames (as forcevision.cli.eval)
 device: cpu          # cpu | cuda | auto
-precision: null      # the encoders' precision: 32 | bf16, or per slot ({rgb: 32, points: bf16});
-                     # null → the checkpoint's (its extract_precision)
+precision: null      # the encoders' precision: auto | 32 | bf16, or per slot ({rgb: auto, points: 32}); auto → bf16
+                     # where the device computes it natively, else 32; null → the checkpoint's (its extract_precision);
+                     # int8: the image encoders as int8 onnxruntime graphs (forcevision.inference.int8; needs the
+                     # onnx extra), calibrated on int8_calibration_frames frames spread over the replayed recording
+int8_calibration_frames: 32  # with int8: frames the activation ranges are calibrated on
+int8_cache_dir: null # with int8: keep the quantised graphs here (keyed by weights + calibration); null → rebuilt per run
 onnx: null           # an export folder of this checkpoint (python -m forcevision export): run its graphs in
                      # onnxruntime instead of torch
 onnx_slots: null     # with onnx: the encoder slots (and `head`) run in onnxruntime, the rest in torch, e.g.

@@ -63,9 +63,14 @@ finetune:            # staged step (a): fine-tune encoders on per-frame force re
 
 extract:             # staged feature extraction
   batch_size: 8
-  precision: "32"   # 32 | bf16 (autocast). bf16 keeps about 3 significant digits, coarser than the frame-to-frame
+  precision: "32"   # auto | 32 | bf16 (autocast). bf16 keeps about 3 significant digits, coarser than the frame-to-frame
                      # change of random PointNet features, so it is an opt-in for pretrained image encoders;
-                     # the checkpoint records it and forcevision.cli.eval / inference reuse it
+                     # auto: bf16 where the device computes it natively (AMX / AVX-512-bf16 CPUs, bf16 GPUs), else
+                     # 32. The default stays 32 so that a run gives the same numbers on every CPU (auto would make
+                     # the features, hence the results, depend on the machine); the checkpoint and the cache key
+                     # record the resolved precision and forcevision.cli.eval / inference reuse it.
+                     # int8: the image encoders (rgb, rgb_change) as static int8 onnxruntime graphs calibrated on 32
+                     # training frames (forcevision.inference.int8; the onnx extra), the other encoders in 32
   device: auto       # auto | cpu | cuda
   num_workers: 0
   cache: true        # keep per-frame features in paths.cache_dir, keyed by encoder config + weights hash

@@ -8,16 +8,18 @@ from typing import Any
 import torch
 
 from forcevision.benchmarks.inputs import LITE_POINTNET_CAUSAL, decode, untrained_module
-from forcevision.benchmarks.machine import median_ms
+from forcevision.benchmarks.machine import budgeted_ms
 
 __all__ = ["extract_speedup"]
 
 
 def extract_speedup(
-    frames: Sequence[Mapping[str, str]], recording: Any, window: int = 15
-) -> dict[str, float]:
+    frames: Sequence[Mapping[str, str]], recording: Any, window: int = 15, budget_s: float | None = None
+) -> dict[str, Any]:
     """Encode once per frame then run the head on every window, against the reference code's way of
-    encoding each window's frames anew (each frame ``window`` times); same composition, same outputs."""
+    encoding each window's frames anew (each frame ``window`` times); same composition, same outputs.
+    Each way runs once to warm up, then once timed, unless the warm-up alone took ``budget_s``
+    (:func:`~forcevision.benchmarks.machine.budgeted_ms`: it is then the measurement)."""
     from forcevision.inference.backends import TorchBackend, frame_to_inputs
 
     model = {**LITE_POINTNET_CAUSAL, "temporal": {"name": "tcn", "window": window}}
@@ -55,15 +57,18 @@ def extract_speedup(
             out.append(backend.head({slot: f[None] for slot, f in feats.items()}))
         return torch.cat(out)
 
-    fast = once_per_frame()
-    t_frame = median_ms(once_per_frame, 1, warmup=0)
-    slow = once_per_window()
-    t_window = median_ms(once_per_window, 1, warmup=0)
+    forces: dict[str, torch.Tensor] = {}
+    timings = {
+        way: budgeted_ms(lambda way=way, fn=fn: forces.__setitem__(way, fn()), 1, budget_s)
+        for way, fn in (("frame", once_per_frame), ("window", once_per_window))
+    }
+    t_frame, t_window = timings["frame"].ms, timings["window"].ms
     return {
         "speedup": t_window / t_frame,
         "once_per_frame_s": t_frame / 1e3,
         "once_per_window_s": t_window / 1e3,
-        "max_abs_diff_n": float((fast - slow).abs().max()),
+        "max_abs_diff_n": float((forces["frame"] - forces["window"]).abs().max()),
         "frames": len(decoded),
         "windows": n_windows,
+        "runs": {way: timing.record() for way, timing in timings.items()},
     }

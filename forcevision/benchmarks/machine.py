@@ -1,69 +1,33 @@
 """The machine a number was measured on, and the timing helpers every benchmark uses (medians of repeats).
 
 A number is only as good as its machine: :func:`machine_record` goes into every result (CPU model and the
-instruction set torch's kernels use, thread count, torch version), :func:`machine_line` heads a script's
-printout with the same facts.
+instruction set torch's kernels use, the CPU's native-precision flags, thread count, torch version),
+:func:`machine_line` heads a script's printout with the same facts (both from :mod:`forcevision.utils.cpu`,
+which training runs use too).
 """
 
 from __future__ import annotations
 
-import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
-import torch
+from forcevision.utils.cpu import cpu_model, machine_kind, machine_line, machine_record, native_bf16
 
-__all__ = ["cpu_model", "elapsed_s", "machine_line", "machine_record", "median_ms", "median_of"]
-
-#: the /proc/cpuinfo keys that name the CPU model (x86: model name; some ARM kernels: Processor, cpu model)
-_MODEL_KEYS = ("model name", "Processor", "cpu model", "Model")
-
-
-def cpu_model(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
-    """The CPU's model name from ``cpuinfo`` (Linux), else what :mod:`platform` knows, else ``"unknown"``."""
-    try:
-        text = cpuinfo.read_text(errors="replace")
-    except OSError:
-        text = ""
-    for line in text.splitlines():
-        key, sep, value = line.partition(":")
-        if sep and key.strip() in _MODEL_KEYS and value.strip():
-            return value.strip()
-    return platform.processor() or platform.machine() or "unknown"
-
-
-def _cpu_capability() -> str | None:
-    """The instruction set torch's CPU kernels dispatch to (``AVX512``, ``AVX2``, …); None if unknown."""
-    probe = getattr(torch.backends.cpu, "get_cpu_capability", None)
-    return str(probe()) if probe is not None else None
-
-
-def machine_record() -> dict[str, Any]:
-    """What every result records of its machine: platform, CPU model and capability, CPUs, torch threads,
-    torch version and the GPU (None without one). Read it after setting the thread count."""
-    return {
-        "platform": platform.platform(),
-        "cpu": cpu_model(),
-        "cpu_capability": _cpu_capability(),
-        "cpus": os.cpu_count(),
-        "threads": torch.get_num_threads(),
-        "torch": torch.__version__,
-        "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
-    }
-
-
-def machine_line(record: dict[str, Any] | None = None) -> str:
-    """:func:`machine_record` in one line, to head a benchmark's printout."""
-    r = record if record is not None else machine_record()
-    gpu = f", GPU {r['gpu']}" if r.get("gpu") else ""
-    return (
-        f"machine: {r['cpu']} ({r['cpu_capability']}), {r['cpus']} CPUs, {r['threads']} torch threads, "
-        f"torch {r['torch']}, {r['platform']}{gpu}"
-    )
+__all__ = [
+    "Timing",
+    "budgeted_ms",
+    "cpu_model",
+    "elapsed_s",
+    "machine_kind",
+    "machine_line",
+    "machine_record",
+    "median_ms",
+    "median_of",
+    "native_bf16",
+]
 
 
 def elapsed_s(fn: Callable[[], Any]) -> float:
@@ -83,3 +47,45 @@ def median_ms(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> float:
     for _ in range(warmup):
         fn()
     return median_of(lambda: elapsed_s(fn), repeats) * 1e3
+
+
+@dataclass(frozen=True)
+class Timing:
+    """A budgeted measurement: the median wall time in ms, how many runs it is the median of, and whether
+    a warm-up run preceded them (False: the warm-up run alone took the whole budget and is the measurement)."""
+
+    ms: float
+    runs: int
+    warm: bool
+
+    def record(self) -> dict[str, Any]:
+        """The timing as a result records it."""
+        return {"ms": self.ms, "runs": self.runs, "warm": self.warm}
+
+
+def budgeted_ms(
+    fn: Callable[[], Any],
+    repeats: int,
+    budget_s: float | None = None,
+    warmup: int = 1,
+    min_repeats: int = 1,
+) -> Timing:
+    """Median wall time of ``fn`` over up to ``repeats`` runs after ``warmup`` runs, stopping once
+    ``budget_s`` seconds (warm-up included) are spent, after at least ``min_repeats`` timed runs.
+
+    A slow measurement takes fewer repeats of the same work, never other work: on a CPU that emulates
+    bf16 one 2048² matmul takes tens of seconds. A warm-up run that alone takes ``budget_s`` or more is
+    the measurement (what a warm-up saves is small beside it). ``budget_s=None``: no limit.
+    """
+    budget = float("inf") if budget_s is None else float(budget_s)
+    spent = 0.0
+    for _ in range(warmup):
+        took = elapsed_s(fn)
+        spent += took
+        if took >= budget:
+            return Timing(took * 1e3, 1, False)
+    times: list[float] = []
+    while len(times) < max(repeats, min_repeats) and (len(times) < min_repeats or spent < budget):
+        times.append(elapsed_s(fn))
+        spent += times[-1]
+    return Timing(statistics.median(times) * 1e3, len(times), warmup > 0)

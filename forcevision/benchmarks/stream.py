@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,14 +17,17 @@ import numpy as np
 
 from forcevision.benchmarks.inputs import decode, untrained_module
 from forcevision.benchmarks.onnx_agreement import export_untrained
+from forcevision.utils.precision import auto_precision, resolve_precision
 
 __all__ = [
     "PIPELINE_CONFIGS",
     "STREAM_CONFIGS",
     "difference_to",
+    "resolved_configs",
     "stream_comparison",
     "stream_rate",
     "stream_timing",
+    "within_budget",
 ]
 
 
@@ -61,6 +64,16 @@ def stream_timing(
     }
 
 
+def within_budget(frames: Sequence[Any], budget_s: float | None, at_least: int) -> Iterator[Any]:
+    """``frames`` in order, until ``budget_s`` seconds have passed since the first was taken and at least
+    ``at_least`` were: a stream whose frames are slow on this machine times fewer of the same frames."""
+    start = time.perf_counter()
+    for i, frame in enumerate(frames):
+        if budget_s is not None and i >= at_least and time.perf_counter() - start >= budget_s:
+            return
+        yield frame
+
+
 def stream_rate(
     model: Mapping[str, Any],
     frames: Sequence[Mapping[str, str]],
@@ -73,6 +86,8 @@ def stream_rate(
     pipeline: Mapping[str, Any] | None = None,
     ort_threads: int | None = None,
     rest_depth: np.ndarray | None = None,
+    budget_s: float | None = None,
+    min_frames: int = 20,
 ) -> dict[str, Any]:
     """All-in streaming rate: for every frame, decode its PNGs and ``push`` it (points, encoders, head).
 
@@ -84,6 +99,8 @@ def stream_rate(
     Returns :func:`stream_timing` over the outputs of frames from ``warmup`` on, the wait (lookahead
     frames) and the forces (to compare configurations). On a GPU each push ends in a host copy of the
     force, so the time includes the synchronisation. ``rest_depth``: for compositions that read one.
+    ``budget_s``: no frame is handed in once that many seconds have passed since the first, if at least
+    ``min_frames`` after the warm-up were (a slow stream times fewer of the same frames; None: all).
     """
     from forcevision.inference.backends import TorchBackend, onnx_where_asked
     from forcevision.inference.stream import StreamingPredictor
@@ -102,9 +119,11 @@ def stream_rate(
             export = export_untrained(untrained_module(model), Path(tmp), depth_hw=recording.depth.shape[1:])
             backend = onnx_where_asked(backend, OnnxBackend(export, threads=ort_threads), onnx_slots)
         lookahead = int(backend.lookahead)
+        first_out = max(warmup, int(backend.lookbehind) + lookahead)  # the first timed output's push
+        handed = within_budget(frames, budget_s, first_out + max(2, min_frames))
         if pipeline is None:
             predictor = StreamingPredictor(backend, intrinsics=recording.intrinsics, rest_depth=rest_depth)
-            for i, frame in enumerate(frames):
+            for i, frame in enumerate(handed):
                 start = time.perf_counter()
                 out = predictor.push(decode(frame))
                 end = time.perf_counter()
@@ -122,7 +141,7 @@ def stream_rate(
                 rest_depth=rest_depth,
                 **dict(pipeline),
             ) as stream:
-                for out in stream.run(frames):
+                for out in stream.run(handed):
                     forces.append(out.force)
                     if out.frame + lookahead >= warmup:
                         arrived.append(out.arrived_s)
@@ -142,26 +161,31 @@ def stream_rate(
 
 
 def difference_to(reference: Mapping[str, Any], other: Mapping[str, Any]) -> dict[str, float]:
-    """How far a stream's forces are from a reference stream's over the same frames (same weights):
-    the largest absolute difference, and it over the reference forces' spread (std over frames)."""
-    ref, out = np.asarray(reference["forces"], float), np.asarray(other["forces"], float)
+    """How far a stream's forces are from a reference stream's over the frames both streamed (same
+    weights; a budgeted stream may stop early): the largest absolute difference, and it over the
+    reference forces' spread (std over those frames)."""
+    n = min(len(reference["forces"]), len(other["forces"]))
+    ref, out = np.asarray(reference["forces"][:n], float), np.asarray(other["forces"][:n], float)
     diff = float(np.abs(ref - out).max()) if len(ref) else float("nan")
     spread = float(ref.std()) if len(ref) > 1 else float("nan")
     return {"max_abs_diff": diff, "relative_to_spread": diff / spread if spread > 0 else float("nan")}
 
 
 #: streaming configurations timed per composition: (name, torch precision per slot, channels_last,
-#: slots in onnxruntime). The first of each is the fp32 reference the others are compared with.
+#: slots in onnxruntime). The first of each is the reference the others are compared with. ``auto`` is
+#: bf16 where this CPU computes it natively, else fp32 (``forcevision.utils.precision``), and ``{auto}``
+#: in a name is what it resolved to: on an AVX2-only CPU, where bf16 is emulated (~150× slower), the
+#: ``auto`` configurations run fp32, and one that is then another's twin is not timed twice.
 STREAM_CONFIGS: dict[str, list[tuple[str, dict[str, str], bool, tuple[str, ...]]]] = {
     "lite_pointnet_causal": [
         ("torch fp32", {}, True, ()),
         ("onnxruntime fp32", {}, False, ("rgb", "points", "head")),
-        ("onnxruntime lite0 + head, torch PointNet bf16", {"points": "bf16"}, False, ("rgb", "head")),
-        ("torch, PointNet bf16", {"points": "bf16"}, True, ()),
+        ("onnxruntime lite0 + head, torch PointNet {auto}", {"points": "auto"}, False, ("rgb", "head")),
+        ("torch, PointNet {auto}", {"points": "auto"}, True, ()),
     ],
     "rpctcn_vgg16": [
-        ("torch VGG16 bf16", {"rgb": "bf16"}, True, ()),
-        ("torch VGG16 bf16, PointNet bf16", {"rgb": "bf16", "points": "bf16"}, True, ()),
+        ("torch VGG16 {auto}", {"rgb": "auto"}, True, ()),
+        ("torch VGG16 {auto}, PointNet {auto}", {"rgb": "auto", "points": "auto"}, True, ()),
     ],
     "dh_tcn_causal": [
         ("torch fp32", {}, False, ()),
@@ -177,40 +201,91 @@ STREAM_CONFIGS: dict[str, list[tuple[str, dict[str, str], bool, tuple[str, ...]]
 PIPELINE_CONFIGS: dict[str, list[tuple[str, str, int | None, dict[str, Any]]]] = {
     "lite_pointnet_causal": [
         (
-            "pipelined: decode, points, PointNet bf16 (1 thread) → onnxruntime lite0 + head (1 thread)",
-            "onnxruntime lite0 + head, torch PointNet bf16",
+            "pipelined: decode, points, PointNet {auto} (1 thread) → onnxruntime lite0 + head (1 thread)",
+            "onnxruntime lite0 + head, torch PointNet {auto}",
             1,
             {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 1},
         ),
         (
-            "pipelined: decode, points, PointNet bf16 (1 thread) → onnxruntime lite0 + head (2 threads)",
-            "onnxruntime lite0 + head, torch PointNet bf16",
+            "pipelined: decode, points, PointNet {auto} (1 thread) → onnxruntime lite0 + head (2 threads)",
+            "onnxruntime lite0 + head, torch PointNet {auto}",
             2,
             {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 1},
         ),
         (
-            "pipelined, 3 stages: decode, points → PointNet bf16 (1 thread) → onnxruntime lite0 + head "
+            "pipelined, 3 stages: decode, points → PointNet {auto} (1 thread) → onnxruntime lite0 + head "
             "(1 thread)",
-            "onnxruntime lite0 + head, torch PointNet bf16",
+            "onnxruntime lite0 + head, torch PointNet {auto}",
             1,
             {"early_slots": ["points"], "early_thread": True, "prepare_threads": 1, "model_threads": 1},
         ),
         (
-            "pipelined: decode, points → PointNet bf16 + onnxruntime lite0 + head (2 threads)",
-            "onnxruntime lite0 + head, torch PointNet bf16",
+            "pipelined: decode, points → PointNet {auto} + onnxruntime lite0 + head (2 threads)",
+            "onnxruntime lite0 + head, torch PointNet {auto}",
             2,
             {"early_slots": [], "prepare_threads": 1, "model_threads": 2},
         ),
     ],
     "rpctcn_vgg16": [
         (
-            "pipelined: decode, points, PointNet (1 thread) → VGG16 bf16 + head (2 threads)",
-            "torch VGG16 bf16",
+            "pipelined: decode, points, PointNet (1 thread) → VGG16 {auto} + head (2 threads)",
+            "torch VGG16 {auto}",
             None,
             {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 2},
         ),
     ],
 }
+
+
+#: a sequential stream's backends: torch precision per slot, channels_last, slots in onnxruntime
+Backends = tuple[dict[str, str], bool, tuple[str, ...]]
+#: one timed run: label, the sequential stream it pipelines, onnxruntime threads, PipelinedStream keywords
+PlannedRun = tuple[str, str | None, int | None, Mapping[str, Any] | None]
+
+
+def _auto_name(device: str) -> str:
+    """How a configuration's name shows what ``auto`` resolved to on ``device``: ``bf16`` or ``fp32``."""
+    return "bf16" if auto_precision(device) == "bf16" else "fp32"
+
+
+def resolved_configs(name: str, device: str = "cpu") -> tuple[dict[str, Backends], dict[str, str]]:
+    """:data:`STREAM_CONFIGS` ``[name]`` on ``device``: ``{label: (precision per slot, channels_last, onnx
+    slots)}`` with ``auto`` resolved in the precisions and the labels, and ``{label: twin}`` for the
+    entries (resolved labels) that resolved to an earlier entry's backends and are not timed again."""
+    kept: dict[str, Backends] = {}
+    twins: dict[str, str] = {}
+    for label, precision, channels_last, onnx_slots in STREAM_CONFIGS[name]:
+        resolved = {
+            slot: resolve_precision(p, device, f"STREAM_CONFIGS['{name}']") for slot, p in precision.items()
+        }
+        spec = ({k: v for k, v in resolved.items() if v != "32"}, bool(channels_last), tuple(onnx_slots))
+        label = label.format(auto=_auto_name(device))
+        twin = next((other for other, seen in kept.items() if seen == spec), None)
+        if twin is not None:
+            twins[label] = twin
+        else:
+            kept[label] = spec
+    return kept, twins
+
+
+def _plan(
+    name: str, pipelined: bool, device: str = "cpu"
+) -> tuple[dict[str, Backends], list[PlannedRun], dict[str, str]]:
+    """The sequential backends, the runs (label, the sequential stream it pipelines, onnxruntime threads,
+    PipelinedStream keywords) and the twins not timed again, of composition ``name``."""
+    sequential, twins = resolved_configs(name, device)
+    plan: list[PlannedRun] = [(label, None, None, None) for label in sequential]
+    shown = _auto_name(device)
+    for label, base, ort_threads, pipeline in PIPELINE_CONFIGS.get(name, []) if pipelined else []:
+        label, base = label.format(auto=shown), base.format(auto=shown)
+        base = twins.get(base, base)
+        if base not in sequential:
+            raise ValueError(
+                f"PIPELINE_CONFIGS['{name}']: '{label}' pipelines '{base}', which is not one of "
+                f"STREAM_CONFIGS['{name}'] ({sorted(sequential)})"
+            )
+        plan.append((label, base, ort_threads, pipeline))
+    return sequential, plan, twins
 
 
 def stream_comparison(
@@ -221,26 +296,19 @@ def stream_comparison(
     warmup: int,
     pipelined: bool = True,
     rest_depth: np.ndarray | None = None,
+    budget_s: float | None = None,
 ) -> dict[str, Any]:
     """Every configuration of :data:`STREAM_CONFIGS` ``[name]`` and (``pipelined``) of
     :data:`PIPELINE_CONFIGS` ``[name]``, side by side: throughput and latency, each one's force
     difference to the first, and a pipelined one's to the sequential stream it pipelines (same backends:
     0 unless the thread counts change the kernels' sums). ``best`` names the highest throughput at the
-    median, ``best_sequential`` the best without a pipeline; the latency is ``best``'s."""
-    sequential = {entry[0]: entry for entry in STREAM_CONFIGS[name]}
-    plan: list[tuple[str, str | None, int | None, Mapping[str, Any] | None]] = [
-        (label, None, None, None) for label in sequential
-    ]  # (label, the sequential stream it pipelines, onnxruntime threads, PipelinedStream keywords)
-    for label, base, ort_threads, pipeline in PIPELINE_CONFIGS.get(name, []) if pipelined else []:
-        if base not in sequential:
-            raise ValueError(
-                f"PIPELINE_CONFIGS['{name}']: '{label}' pipelines '{base}', which is not one of "
-                f"STREAM_CONFIGS['{name}'] ({sorted(sequential)})"
-            )
-        plan.append((label, base, ort_threads, pipeline))
+    median, ``best_sequential`` the best without a pipeline; the latency is ``best``'s. ``twins``: the
+    configurations that resolved to another's backends on this CPU (``auto`` as fp32) and were not
+    timed again; ``budget_s`` bounds each stream's time (:func:`stream_rate`)."""
+    sequential, plan, twins = _plan(name, pipelined)
     runs: dict[str, dict[str, Any]] = {}
     for label, base, ort_threads, pipeline in plan:
-        _, precision, channels_last, onnx_slots = sequential[base or label]
+        precision, channels_last, onnx_slots = sequential[base or label]
         runs[label] = stream_rate(
             model,
             frames,
@@ -252,6 +320,7 @@ def stream_comparison(
             pipeline=pipeline,
             ort_threads=ort_threads,
             rest_depth=rest_depth,
+            budget_s=budget_s,
         )
         if base is not None:
             runs[label]["pipelines"] = base
@@ -265,6 +334,7 @@ def stream_comparison(
     best_sequential = max(sequential, key=lambda k: runs[k]["fps_p50"])
     return {
         "configs": runs,
+        "twins": twins,
         "best": best,
         "fps_p50": runs[best]["fps_p50"],
         "fps_p99": runs[best]["fps_p99"],

@@ -1,16 +1,20 @@
-"""A bench result as markdown tables, and those tables written between the bench markers of a docs file."""
+"""A bench result as markdown tables, and those tables written into a docs file's section for the CPU kind."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from forcevision.benchmarks.machine import machine_kind, machine_line
+from forcevision.benchmarks.matmul import rate_key
 from forcevision.utils.outputs import atomic_write_text
 
-__all__ = ["END", "START", "stream_table", "tables", "write_docs"]
+__all__ = ["END", "START", "device_table", "docs_section", "markers", "stream_table", "tables", "write_docs"]
 
-START, END = "<!-- bench:start -->", "<!-- bench:end -->"
+#: the prefixes of a CPU kind's section markers in a docs file (:func:`markers`)
+START, END = "<!-- bench:start", "<!-- bench:end"
 
 
 def _table(rows: Sequence[tuple[str, str, str]]) -> str:
@@ -52,17 +56,8 @@ def tables(result: Mapping[str, Any]) -> str:
             f"{r['streams']['rpctcn_vgg16']['latency_ms_p99']:.1f} ms",
             "stated",
         ),
-        (
-            "`vgg16_fraction_of_matmul_peak` (VGG16 bf16 GFLOP/s ÷ bf16 matmul GFLOP/s)",
-            f"{r['vgg16_fraction_of_matmul_peak']:.2f} ({r['vgg16']['bf16_gflops']:.0f} / "
-            f"{r['matmul_bf16_gflops']:.0f} GFLOP/s)",
-            "≥ 0.40 (within 2.5×)",
-        ),
-        (
-            "VGG16 bf16 vs fp32 features (relative L2 difference)",
-            f"{r['vgg16']['bf16_relative_feature_difference']:.4f}",
-            "stated",
-        ),
+        _peak_row(r),
+        _feature_difference_row(r["vgg16"]),
         ("`onnx_max_abs_diff`", f"{r['onnx_max_abs_diff']:.1e}", "≤ 1e-4"),
     ]
     rows += [
@@ -73,7 +68,77 @@ def tables(result: Mapping[str, Any]) -> str:
         )
         for name, g in r["onnx"]["graphs"].items()
     ]
-    return _table(rows) + "\n\n" + stream_table(r["streams"])
+    text = _table(rows) + "\n\n" + stream_table(r["streams"])
+    for device in ("cuda",):
+        if device in r:
+            text += "\n\n" + device_table(r[device])
+    return text
+
+
+def _shown(precision: str) -> str:
+    """A canonical precision as a table names it: ``fp32`` or ``bf16``."""
+    return "fp32" if precision == "32" else precision
+
+
+def _feature_difference_row(vgg: Mapping[str, Any]) -> tuple[str, str, str]:
+    """How far VGG16's features at the precision it ran at are from fp32's (nothing to say when fp32)."""
+    if vgg["precision"] == "32":
+        return ("VGG16 features at `auto` vs fp32", "— (auto is fp32 here: bf16 is not native)", "stated")
+    used = _shown(vgg["precision"])
+    return (
+        f"VGG16 {used} vs fp32 features (relative L2 difference)",
+        f"{vgg['relative_feature_difference']:.4f}",
+        "stated",
+    )
+
+
+def _peak_row(r: Mapping[str, Any]) -> tuple[str, str, str]:
+    """VGG16's rate over this CPU's matmul rate at the precision VGG16 ran at, naming the faster matmul."""
+    used, fastest = r["vgg16"]["precision"], r["matmul"]["fastest"]
+    return (
+        f"`vgg16_fraction_of_matmul_peak` (VGG16 {_shown(used)} GFLOP/s ÷ {_shown(used)} matmul GFLOP/s; "
+        f"fastest matmul here: {_shown(fastest)}, fp32 {r['matmul']['fp32_gflops']:.0f} / "
+        f"bf16 {r['matmul']['bf16_gflops']:.0f} GFLOP/s)",
+        f"{r['vgg16_fraction_of_matmul_peak']:.2f} ({r['vgg16']['gflops']:.0f} / "
+        f"{r['matmul'][rate_key(used)]:.0f} GFLOP/s)",
+        "≥ 0.40 (within 2.5×)",
+    )
+
+
+def device_table(section: Mapping[str, Any]) -> str:
+    """The device section of a result (``device=cuda``): matmul rates, VGG16 extraction, streams at batch 1."""
+    m = section["matmul"]
+    rows = [
+        (
+            "device",
+            f"{section['device']}: {section['name']} (auto → {_shown(section['precision_auto'])})",
+            "stated",
+        ),
+        (
+            "matmul fp32 / bf16",
+            f"{m['fp32_gflops']:.0f} / {m['bf16_gflops']:.0f} GFLOP/s ({m['n']}²)",
+            "stated",
+        ),
+    ]
+    if "vgg16" in section:
+        v = section["vgg16"]
+        rows.append(
+            (
+                f"VGG16 extraction, {_shown(v['precision'])}, batch {v['batch']} (÷ its matmul rate)",
+                f"{v['ms_per_frame']:.2f} ms/frame, {v['gflops']:.0f} GFLOP/s "
+                f"({section['vgg16_fraction_of_matmul_peak']:.2f})",
+                "stated",
+            )
+        )
+    rows += [
+        (
+            f"stream {name} (batch 1, {', '.join(f'{k} {_shown(p)}' for k, p in run['precision'].items())})",
+            f"{run['fps_p50']:.1f} / {run['fps_p99']:.1f} fps, latency {run['latency_ms_p50']:.1f} ms",
+            "stated",
+        )
+        for name, run in section["streams"].items()
+    ]
+    return _table(rows)
 
 
 def stream_table(streams: Mapping[str, Any]) -> str:
@@ -93,15 +158,59 @@ def stream_table(streams: Mapping[str, Any]) -> str:
                 f"{run['latency_ms_p50']:.1f} | {run['latency_ms_p99']:.1f} | "
                 f"{'—' if label == next(iter(stream['configs'])) else f'{diff:.1e}'} |"
             )
+        lines += [
+            f"| {name} | {label} | — | — | — | — | same backends as “{twin}” on this CPU: not timed again |"
+            for label, twin in (stream.get("twins") or {}).items()
+        ]
     return "\n".join(lines)
 
 
-def write_docs(path: Path, text: str) -> None:
-    """Replace the text between the bench markers of ``path`` (append a marked section when missing)."""
+def markers(kind: str) -> tuple[str, str]:
+    """The start and end markers of the section of one CPU kind (``<model> (<capability>)``)."""
+    name = " ".join(kind.replace("--", "-").split())
+    return f"{START} {name} -->", f"{END} {name} -->"
+
+
+def docs_section(text: str, result: Mapping[str, Any]) -> str:
+    """The tables of one CPU kind as a docs section: headed by the CPU kind, the machine line, the command,
+    the date and the bench's wall time."""
+    record = result.get("machine") or {}
+    took = result.get("wall_time_s")
+    when = ", ".join(
+        part
+        for part in (
+            f"`{result['command']}`" if result.get("command") else "",
+            str(result.get("date") or ""),
+            f"{took // 60:.0f} m {took % 60:02.0f} s" if isinstance(took, int | float) else "",
+        )
+        if part
+    )
+    return f"### {machine_kind(record)}\n{machine_line(record)}\n\n{when}\n\n{text}"
+
+
+def _line_at(text: str, line: str, start: int = 0) -> int:
+    """Where ``line`` first stands on a line of its own in ``text`` from ``start``, -1 if nowhere: a marker
+    quoted in a sentence is not a marker."""
+    found = re.search(rf"^{re.escape(line)}$", text[start:], flags=re.M)
+    return -1 if found is None else start + found.start()
+
+
+def write_docs(path: Path, text: str, result: Mapping[str, Any]) -> None:
+    """Put ``text`` (the tables) into ``path``'s section for ``result``'s CPU kind, between that kind's
+    markers (each on a line of its own): replaced where the section exists, else added after the last
+    bench section (else at the end); other CPU kinds' sections are left as they are."""
+    start, end = markers(machine_kind(result.get("machine") or {}))
     old = path.read_text() if path.is_file() else ""
-    block = f"{START}\n{text}\n{END}"
-    if START in old and END in old:
-        new = old[: old.index(START)] + block + old[old.index(END) + len(END) :]
+    block = f"{start}\n{docs_section(text, result)}\n{end}"
+    head = _line_at(old, start)
+    tail = _line_at(old, end, head) if head >= 0 else -1
+    last_end = max(
+        (m.end() for m in re.finditer(rf"^{re.escape(END)}[^\n]*-->$", old, flags=re.M)), default=-1
+    )
+    if tail >= 0:
+        new = old[:head] + block + old[tail + len(end) :]
+    elif last_end >= 0:
+        new = old[:last_end] + "\n\n" + block + old[last_end:]
     else:
         new = old.rstrip("\n") + "\n\n" + block + "\n"
     atomic_write_text(path, new)

@@ -1,4 +1,4 @@
-"""VGG16's feature extraction rate, fp32 against bf16 weights + channels_last, and the flops it does per frame."""
+"""VGG16's feature extraction rate, fp32 against ``auto`` (bf16 weights + channels_last where native), and its flops."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ from typing import Any
 import torch
 
 from forcevision.benchmarks.inputs import RPCTCN_VGG16, untrained_module
-from forcevision.benchmarks.machine import median_ms
+from forcevision.benchmarks.machine import Timing, budgeted_ms
+from forcevision.benchmarks.matmul import synchronised
 
 __all__ = ["count_flops", "vgg16_extraction"]
 
@@ -33,26 +34,60 @@ def count_flops(encoder: torch.nn.Module, x: torch.Tensor) -> float:
     return total[0]
 
 
-def vgg16_extraction(batch: int = 8, repeats: int = 3, size: int = 224) -> dict[str, float]:
-    """VGG16 (to ReLU(fc6)) feature extraction at ``batch``: fp32, and bf16 weights + channels_last.
+def _rate(
+    backend: Any, x: torch.Tensor, repeats: int, budget_s: float | None, device: str
+) -> tuple[float, Timing]:
+    """ms per frame of ``backend``'s rgb encoder on ``x`` (budgeted median) and the timing."""
+    timing = budgeted_ms(synchronised(lambda: backend.encode("rgb", x), device), repeats, budget_s)
+    return timing.ms / len(x), timing
 
-    Returns ms per frame for both, GFLOP per frame, the bf16 rate and the relative feature difference.
+
+def vgg16_extraction(
+    batch: int = 8,
+    repeats: int = 3,
+    size: int = 224,
+    precision: str = "auto",
+    budget_s: float | None = None,
+    device: str = "cpu",
+) -> dict[str, Any]:
+    """VGG16 (to ReLU(fc6)) feature extraction at ``batch``: fp32, and at ``precision`` (``auto``: bf16 where
+    ``device`` runs it natively) with channels_last, when that is not fp32 (emulated bf16 is not timed).
+
+    Returns ms per frame and GFLOP/s at both (``fp32_*``; ``ms_per_frame``, ``gflops`` at ``precision``, the
+    resolved name), GFLOP per frame, the relative feature difference to fp32, and each timing's runs.
     """
     from forcevision.inference.backends import TorchBackend
+    from forcevision.utils.precision import resolve_precision
 
+    used = resolve_precision(precision, device, key="bench.vgg16.precision")
     x = torch.randint(0, 256, (batch, 3, size, size), dtype=torch.uint8)
-    fp32 = TorchBackend(untrained_module(RPCTCN_VGG16))
-    flops = count_flops(fp32.estimator.encoders["rgb"], x[:1])
+    fp32 = TorchBackend(untrained_module(RPCTCN_VGG16).to(device))
+    flops = count_flops(fp32.estimator.encoders["rgb"], x[:1].to(device))
     ref = fp32.encode("rgb", x)
-    fp32_ms = median_ms(lambda: fp32.encode("rgb", x), repeats) / batch
-    bf16 = TorchBackend(untrained_module(RPCTCN_VGG16), precision={"rgb": "bf16"}, channels_last=True)
-    out = bf16.encode("rgb", x)
-    bf16_ms = median_ms(lambda: bf16.encode("rgb", x), repeats) / batch
-    return {
+    fp32_ms, fp32_timing = _rate(fp32, x, repeats, budget_s, device)
+    out: dict[str, Any] = {
         "gflop_per_frame": flops / 1e9,
         "fp32_ms_per_frame": fp32_ms,
-        "bf16_ms_per_frame": bf16_ms,
-        "bf16_gflops": flops / (bf16_ms * 1e-3) / 1e9,
-        "bf16_relative_feature_difference": float((out - ref).norm() / ref.norm()),
+        "fp32_gflops": flops / (fp32_ms * 1e-3) / 1e9,
+        "precision": used,
+        "ms_per_frame": fp32_ms,
+        "gflops": flops / (fp32_ms * 1e-3) / 1e9,
+        "relative_feature_difference": 0.0,
         "batch": batch,
+        "device": device,
+        "runs": {"32": fp32_timing.record()},
     }
+    if used != "32":
+        del fp32
+        fast = TorchBackend(
+            untrained_module(RPCTCN_VGG16).to(device), precision={"rgb": used}, channels_last=True
+        )
+        feats = fast.encode("rgb", x)
+        ms, timing = _rate(fast, x, repeats, budget_s, device)
+        out.update(
+            ms_per_frame=ms,
+            gflops=flops / (ms * 1e-3) / 1e9,
+            relative_feature_difference=float((feats - ref).norm() / ref.norm()),
+        )
+        out["runs"][used] = timing.record()
+    return out

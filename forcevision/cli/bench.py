@@ -1,8 +1,9 @@
-"""The inference benchmark: ``python -m forcevision bench [quick=true] [out=FILE] [docs=FILE]``.
+"""The inference benchmark: ``python -m forcevision bench [quick=true] [device=cuda] [out=FILE] [docs=FILE]``.
 
 Measures side by side, in one run, encoding once per frame against once per window, the fully
 convolutional TCN against per-window heads, the all-in streaming rates (sequential and pipelined), VGG16
-against this CPU's bf16 matmul rate, and the ONNX export's agreement and latency ratio
+against this CPU's matmul rate at the precision it ran at (``auto``: bf16 only where native), and the
+ONNX export's agreement and latency ratio; each measurement within ``budget_s``
 (:mod:`forcevision.benchmarks`, one module per benchmark; :func:`forcevision.benchmarks.suite.run` is the
 app). Absolute times hold only on the machine that made them: read the ratios, and the ``machine`` record
 of the result (``bench.json`` in the run's folder, or ``out``).

@@ -37,7 +37,9 @@ def run(cfg: DictConfig) -> int:
     elapsed = time.perf_counter() - start
     if layout == "stereo":  # left/ and right/ eyes, stereo.yaml, force, kinematics and calibration files
         for pair in pairs:
-            source = write_stereo_layout(pair.recording, pair.right, out / pair.recording.name, baseline=baseline)
+            source = write_stereo_layout(
+                pair.recording, pair.right, out / pair.recording.name, baseline=baseline
+            )
             print(source)
             options = stereo_ingest_options(pair.recording, source)
             print("  " + ingest_command(options, out / "stores" / pair.recording.name))

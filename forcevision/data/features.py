@@ -11,9 +11,10 @@ import hashlib
 import json
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -26,23 +27,10 @@ from forcevision.data.recording import Recording
 from forcevision.data.sharding import Shard, exchange
 from forcevision.models.estimator import ForceEstimator
 from forcevision.utils.outputs import disk_full_names, sibling_tempfile
+from forcevision.utils.precision import canonical_precision, resolve_precision, torch_precision
 from forcevision.utils.progress import progress_bar
 
-PRECISIONS = ("32", "bf16")
 log = logging.getLogger(__name__)
-
-
-def canonical_precision(precision: object) -> str:
-    """``32 | "32" | "32-true" | fp32`` → ``"32"``; ``bf16 | bf16-mixed`` → ``"bf16"``; else a clear error.
-
-    Precision is part of a feature: the cache key, the checkpoint and evaluation all use this form.
-    """
-    text = str(precision).strip().lower()
-    if text in {"32", "32-true", "fp32", "float32"}:
-        return "32"
-    if text in {"bf16", "bf16-mixed", "bfloat16"}:
-        return "bf16"
-    raise ValueError(f"extract.precision: unknown precision {precision!r}; valid: {', '.join(PRECISIONS)}")
 
 
 def uses_rest_depth(input_key: str, points: PointCloudSpec) -> bool:
@@ -56,6 +44,16 @@ def resolve_device(device: str) -> torch.device:
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(device)
+
+
+def extract_precision(extract: Mapping[str, Any], fallback: str | None = None) -> str:
+    """The precision an ``extract`` config asks for, resolved for its device (``auto`` → bf16 only where
+    native): what the cache key and the checkpoint record. A null ``precision`` is ``fallback`` (the
+    checkpoint's, for evaluation). ``int8`` passes through: the caller quantises the image encoders
+    (forcevision.inference.int8_slots) and hands them to :func:`extract_features` as ``replacements``."""
+    value = extract.get("precision") or fallback
+    device = resolve_device(str(extract.get("device") or "auto"))
+    return resolve_precision(value, device, key="extract.precision")
 
 
 def _hash_arrays(h: hashlib._Hash, *arrays: np.ndarray) -> None:
@@ -122,14 +120,23 @@ class FeatureCache:
         self.root = Path(root)
 
     @staticmethod
-    def encoder_key(config: dict, encoder: torch.nn.Module, points: PointCloudSpec, precision: str) -> str:
-        """The cache key of one encoder slot."""
+    def encoder_key(
+        config: dict,
+        encoder: torch.nn.Module,
+        points: PointCloudSpec,
+        precision: str,
+        quantised: str | None = None,
+    ) -> str:
+        """The cache key of one encoder slot; ``quantised``: the key of the int8 graph that encodes it
+        (which covers its calibration frames and options), the precision is then ``int8``."""
         spec = {
             "config": config,
             "weights": weights_fingerprint(encoder),
-            "precision": canonical_precision(precision),
+            "precision": "int8" if quantised else canonical_precision(precision),
             "points": asdict(points) if getattr(encoder, "input_key", "") == "points" else None,
         }
+        if quantised:
+            spec["int8"] = quantised
         input_spec = getattr(encoder, "input_spec", None)  # preprocessing that travels with the weights
         if input_spec is not None:
             spec["input"] = input_spec
@@ -220,22 +227,31 @@ def extract_features(
     progress: bool = True,
     cache: FeatureCache | None = None,
     shard: Shard | None = None,
+    replacements: Mapping[str, Any] | None = None,
 ) -> list[dict[str, np.ndarray]]:
     """Features of the given frames for every encoder slot, as ``[T, D]`` float32 arrays per recording.
 
     Each frame is encoded at most once; with a ``cache``, frames already on disk are not encoded at
     all. Frames not asked for stay NaN, so an indexing mistake cannot silently read another frame's
-    features. Encoders run in eval mode under ``torch.no_grad``; ``precision="bf16"`` uses autocast.
+    features. Encoders run in eval mode under ``torch.no_grad``; ``precision="bf16"`` uses autocast, and
+    ``"auto"`` is bf16 where the device computes it natively, else fp32 (the cache key holds the resolved one).
     With a ``shard`` of several ranks and a ``cache`` shared by them, this rank encodes only its share of
     the missing frames and reads the others' from the cache (forcevision/data/sharding.py).
+    ``replacements`` maps slots to runners that encode them instead of the slot's encoder, on the CPU
+    (int8 graphs: forcevision.inference.int8_slots.quantize_slots); their ``cache_token`` keys the cache.
     """
     dev = resolve_device(device)
+    precision = torch_precision(precision, dev, key="extract.precision")  # the cache keys the resolved one
     out: list[dict[str, np.ndarray]] = [{} for _ in recordings]
     for slot, enc in estimator.encoder_slots().items():
         dim = int(enc.out_dim)
         full: dict[int, np.ndarray] = {}
         paths: dict[int, Path] = {}
-        key = cache.encoder_key(estimator.encoder_configs[slot], enc, points, precision) if cache else ""
+        runner = (replacements or {}).get(slot)
+        token = str(runner.cache_token) if runner is not None else None
+        key = (
+            cache.encoder_key(estimator.encoder_configs[slot], enc, points, precision, token) if cache else ""
+        )
         for rec in frames:
             cached = None
             if cache is not None:
@@ -256,24 +272,30 @@ def extract_features(
                 sum(len(i) for i in todo.values()),
                 sum(len(i) for i in missing.values()),
             )
-        was_training, was_device = enc.training, next(enc.parameters(), torch.empty(0)).device
-        try:
-            enc.to(dev).eval()
+        if runner is not None:  # an int8 graph in onnxruntime: CPU in, CPU out
+            cpu = torch.device("cpu")
             _encode(
-                enc,
-                recordings,
-                todo,
-                points,
-                full,
-                dev,
-                batch_size,
-                precision,
-                num_workers,
-                slot,
-                progress,
+                runner, recordings, todo, points, full, cpu, batch_size, "32", num_workers, slot, progress
             )
-        finally:
-            enc.to(was_device).train(was_training)
+        else:
+            was_training, was_device = enc.training, next(enc.parameters(), torch.empty(0)).device
+            try:
+                enc.to(dev).eval()
+                _encode(
+                    enc,
+                    recordings,
+                    todo,
+                    points,
+                    full,
+                    dev,
+                    batch_size,
+                    precision,
+                    num_workers,
+                    slot,
+                    progress,
+                )
+            finally:
+                enc.to(was_device).train(was_training)
         if sharing:  # the other ranks' shares, through the shared cache
             complete = exchange(shard, {paths[rec]: (full[rec], missing[rec]) for rec in frames}, cache.save)
             full = {rec: complete[paths[rec]] for rec in frames}

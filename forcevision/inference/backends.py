@@ -19,10 +19,11 @@ import numpy as np
 import torch
 
 from forcevision.data.deformation import REST_IMAGE_INPUTS
-from forcevision.data.features import canonical_precision, uses_rest_depth
+from forcevision.data.features import uses_rest_depth
 from forcevision.data.frames import PointCloudSpec, frame_inputs
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.models.base import MODALITIES
+from forcevision.utils.precision import torch_precision
 
 __all__ = [
     "FRAME_KEYS",
@@ -81,10 +82,12 @@ class TorchBackend:
     """An :class:`InferenceBackend` on a ``ForceLitModule`` (``forcevision.inference.checkpoint.load_checkpoint`` gives one).
 
     The module is put in eval mode and runs under ``torch.inference_mode`` on the device it is on (move it
-    first). ``precision="bf16"`` runs the encoders under bf16 autocast, as the staged feature extraction
-    (``extract.precision``) does, with their weights cast to bf16 once (so autocast does not re-cast
-    VGG16's 138 M weights on every call: 1.7× faster at batch 1 on this CPU); a mapping gives each slot
-    its own (e.g. ``{"rgb": "bf16", "points": "32"}``: bf16 quantises random PointNet features). The
+    first). ``precision="auto"`` is bf16 where the device computes it natively, else fp32
+    (:func:`forcevision.utils.precision.resolve_precision`). ``precision="bf16"`` runs the encoders
+    under bf16 autocast, as the staged feature extraction (``extract.precision``) does, with their
+    weights cast to bf16 once (so autocast does not re-cast VGG16's 138 M weights on every call: 1.7×
+    faster at batch 1 on this CPU); a mapping gives each slot its own (e.g. ``{"rgb": "auto", "points":
+    "32"}``: bf16 quantises random PointNet features). The
     head always runs in float32. ``channels_last`` converts the encoders' 4-D weights and image inputs to
     the channels-last memory format (faster convolutions with oneDNN and on GPUs).
     """
@@ -101,18 +104,20 @@ class TorchBackend:
                 raise ValueError(
                     f"precision: unknown encoder slot '{unknown[0]}'; slots: {sorted(self.slots)}"
                 )
-            wanted = {slot: str(precision.get(slot, "32")) for slot in self.slots}
+            wanted = {slot: (str(precision.get(slot, "32")), f"precision.{slot}") for slot in self.slots}
         else:
-            wanted = {slot: str(precision) for slot in self.slots}
-        #: the encoders' precision per slot ("32" | "bf16")
-        self.precisions: dict[str, str] = {slot: canonical_precision(p) for slot, p in wanted.items()}
+            wanted = {slot: (str(precision), "precision") for slot in self.slots}
+        self.device = next(iter(module.parameters()), torch.empty(0)).device
+        #: the encoders' precision per slot ("32" | "bf16"; ``auto`` resolved for this device)
+        self.precisions: dict[str, str] = {
+            s: torch_precision(v, self.device, k) for s, (v, k) in wanted.items()
+        }
         self.precision = "bf16" if "bf16" in self.precisions.values() else "32"
         self.channels_last = bool(channels_last)
         self.lookbehind: int = int(self.estimator.lookbehind)
         self.lookahead: int = int(self.estimator.lookahead)
         #: the checkpoint's point-cloud spec (read by the stream to build clouds as in training)
         self.points: PointCloudSpec = checkpoint_points(module)
-        self.device = next(iter(module.parameters()), torch.empty(0)).device
         for slot, enc in self.estimator.encoders.items():
             if self.precisions[slot] == "bf16":
                 enc.to(torch.bfloat16)

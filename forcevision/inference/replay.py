@@ -24,7 +24,7 @@ from forcevision.data.recording import Recording
 from forcevision.inference.backends import InferenceBackend
 from forcevision.inference.stream import Prediction, PushTiming, StreamingPredictor, recording_frame
 
-__all__ = ["run", "stream_backend"]
+__all__ = ["int8_calibration", "run", "stream_backend"]
 
 
 def _pick(recordings: Sequence[Recording], which: Any) -> Recording:
@@ -65,27 +65,56 @@ def _rest_image(recording: Recording, frames: int | None) -> np.ndarray:
     return estimate_rest_image(recording.rgb, _rest_frames(recording, frames))
 
 
-def stream_backend(module: Any, cfg: DictConfig) -> InferenceBackend:
+def stream_backend(module: Any, cfg: DictConfig, recording: Recording | None = None) -> InferenceBackend:
     """The backend ``cfg`` asks for: torch at ``precision`` (a string or per slot), or the ``onnx`` export's
-    graphs for ``onnx_slots`` (default all, and the head) with torch for the rest."""
+    graphs for ``onnx_slots`` (default all, and the head) with torch for the rest. ``int8`` slots (image
+    encoders) run as int8 graphs calibrated on ``recording`` (:func:`int8_calibration`)."""
     from omegaconf import OmegaConf
 
     from forcevision.inference.backends import TorchBackend, onnx_where_asked
+    from forcevision.inference.int8_slots import split_precision, with_int8
 
     precision = cfg.precision or module.provenance["extract_precision"]
     if OmegaConf.is_config(precision):
         precision = OmegaConf.to_container(precision)
-    torch_backend = TorchBackend(
-        module,
-        precision=precision if isinstance(precision, Mapping) else str(precision),
-        channels_last=bool(cfg.channels_last),
-    )
-    if not cfg.get("onnx"):
-        return torch_backend
-    from forcevision.inference.onnx_backend import OnnxBackend
+    slots = {slot: enc.input_key for slot, enc in module.estimator.encoders.items()}
+    in_torch, int8 = split_precision(precision if isinstance(precision, Mapping) else str(precision), slots)
+    torch_backend = TorchBackend(module, precision=in_torch, channels_last=bool(cfg.channels_last))
+    backend: InferenceBackend = torch_backend
+    if cfg.get("onnx"):
+        from forcevision.inference.onnx_backend import OnnxBackend
 
-    slots = list(cfg.onnx_slots) if cfg.get("onnx_slots") is not None else None
-    return onnx_where_asked(torch_backend, OnnxBackend(cfg.onnx, threads=cfg.threads), slots)
+        onnx_slots = list(cfg.onnx_slots) if cfg.get("onnx_slots") is not None else None
+        backend = onnx_where_asked(torch_backend, OnnxBackend(cfg.onnx, threads=cfg.threads), onnx_slots)
+    if not int8:
+        return backend
+    if recording is None:
+        raise ValueError(
+            f"precision: int8 slot(s) {int8} are calibrated on frames of the recording; give recording="
+        )
+    return with_int8(backend, int8_calibration(module, cfg, recording, int8, torch_backend.points))
+
+
+def int8_calibration(
+    module: Any, cfg: DictConfig, recording: Recording, slots: Sequence[str], points: Any
+) -> dict[str, Any]:
+    """An int8 runner per slot, calibrated on ``int8_calibration_frames`` frames evenly spread over the
+    replayed recording (a live camera has no training frames at hand), converted as the stream converts
+    them; kept in ``int8_cache_dir`` (null: quantised for this run only)."""
+    from forcevision.inference.backends import FrameConverter
+    from forcevision.inference.int8 import quantize_image_encoder
+    from forcevision.inference.int8_slots import CALIBRATION_FRAMES
+
+    n = int(cfg.get("int8_calibration_frames") or CALIBRATION_FRAMES)
+    picked = np.linspace(0, len(recording) - 1, min(n, len(recording))).round().astype(np.int64)
+    runners = {}
+    for slot in slots:
+        enc = module.estimator.encoders[slot]
+        rest = _rest_image(recording, cfg.get("rest_frames")) if enc.input_key == "rgb_change" else None
+        convert = FrameConverter([enc.input_key], points, rest_rgb=rest)
+        frames = torch.cat([convert(recording_frame(recording, int(i)))[enc.input_key] for i in picked])
+        runners[slot] = quantize_image_encoder(enc, frames, cfg.get("int8_cache_dir"), threads=cfg.threads)
+    return runners
 
 
 def _pipeline(backend: InferenceBackend, cfg: DictConfig, camera: Mapping[str, Any]) -> Any:
@@ -132,8 +161,8 @@ def run(cfg: DictConfig) -> int:
         torch.set_num_threads(int(cfg.threads))
     discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
     module = load_checkpoint(cfg.ckpt_path).to(resolve_device(str(cfg.device)))
-    backend = stream_backend(module, cfg)
     recording = _pick(load_recordings({"root": str(cfg.source)}), cfg.recording)
+    backend = stream_backend(module, cfg, recording)
     keys = set(backend.slots.values())
     needs_rest = any(uses_rest_depth(key, backend.points) for key in keys - set(REST_IMAGE_INPUTS))
     camera = {

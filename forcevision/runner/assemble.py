@@ -17,9 +17,10 @@ from omegaconf import DictConfig
 
 from forcevision.config.components import to_container
 from forcevision.config.errors import CompositionError, ConfigKeyError
-from forcevision.data.features import FeatureCache, canonical_precision, extract_features, feature_statistics
+from forcevision.data.features import FeatureCache, extract_features, extract_precision, feature_statistics
 from forcevision.data.sharding import Shard
 from forcevision.data.windows import evenly_spaced
+from forcevision.inference.int8_slots import INT8, quantize_slots
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.lit.module import ForceLitModule
 from forcevision.lit.targets import TargetStatistics
@@ -37,6 +38,7 @@ __all__ = [
     "RunParts",
     "assemble",
     "estimator_seed",
+    "int8_encoders",
     "quick_check_data",
     "quick_check_targets",
     "serve_features",
@@ -114,22 +116,43 @@ def serve_features(
 ) -> tuple[ForceDataModule, list[dict[str, np.ndarray]]]:
     """Encode (or read from the cache) every frame the splits' windows need, as ``extract`` says; return a
     data module that serves those features instead of raw frames (``dm`` itself is left as it was).
-    ``shard``: this rank's share of a multi-process run; the ranks fill the shared cache together."""
+    ``shard``: this rank's share of a multi-process run; the ranks fill the shared cache together.
+    ``int8``: the image encoders run as int8 graphs calibrated on the training frames (:func:`int8_encoders`)."""
+    frames = dm.frames_needed() if splits is None else dm.frames_needed(splits)
+    precision = extract_precision(extract)
+    replacements = int8_encoders(estimator, dm, frames, cache_dir) if precision == INT8 else {}
     features = extract_features(
         estimator,
         dm.recordings,
-        dm.frames_needed() if splits is None else dm.frames_needed(splits),
+        frames,
         dm.points,
         batch_size=int(extract["batch_size"]),
         device=str(extract["device"]),
-        precision=canonical_precision(extract["precision"]),
+        precision="32" if precision == INT8 else precision,  # int8: the other slots run fp32
         num_workers=int(extract.get("num_workers", 0)),
         cache=FeatureCache(cache_dir) if extract.get("cache") and cache_dir else None,
         shard=shard,
+        replacements=replacements,
     )
     served = copy.copy(dm)
     served.use_features(features, splits)
     return served, features
+
+
+def int8_encoders(
+    estimator: ForceEstimator,
+    dm: ForceDataModule,
+    frames: Mapping[int, np.ndarray],
+    cache_dir: str | Path | None,
+) -> dict[str, Any]:
+    """``precision: int8``: an int8 runner per image slot, calibrated on a fixed sample of the training
+    frames (of ``frames`` where the data has no train split, e.g. ``data.split=all``); the graphs are kept
+    in ``<cache_dir>/int8`` (keyed by weights and calibration frames, so never stale)."""
+    training = dm.training_frames() if dm.splits.get("train") else {}
+    calibration = training if any(len(v) for v in training.values()) else frames
+    return quantize_slots(
+        estimator, dm.recordings, calibration, dm.points, Path(cache_dir) / "int8" if cache_dir else None
+    )
 
 
 def _finetune(cfg: DictConfig, estimator: ForceEstimator, dm: ForceDataModule) -> dict[str, dict[str, float]]:
@@ -175,6 +198,7 @@ def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)  # same seed → same random init → cache hits
     discovery.discover(plugin_dirs=list(cfg.plugins.dirs or []))
     check_composition(cfg)  # unknown keys, impossible compositions: before any data is generated or encoded
+    extract_precision(cfg.extract)  # a bad extract.precision fails here too, naming the key
     model_cfg = to_container(cfg.model)
     estimator = ForceEstimator(**model_cfg, seed=estimator_seed(cfg))
     data_cfg = to_container(cfg.data)
@@ -236,7 +260,7 @@ def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
             "points": data_cfg["points"],
             "plugins": discovery.loaded_plugins(),
             "pretrained": {slot: bool(enc.pretrained_loaded) for slot, enc in estimator.encoders.items()},
-            "extract_precision": canonical_precision(cfg.extract.precision),
+            "extract_precision": extract_precision(cfg.extract),  # auto resolved
         },
         estimator=estimator,
         on_nan=str(cfg.get("on_nan", "stop")),

@@ -15,12 +15,13 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from forcevision.config.components import to_container
-from forcevision.data.features import canonical_precision
+from forcevision.data.features import extract_precision
 from forcevision.inference.checkpoint import load_checkpoint
 from forcevision.lit.datamodule import ForceDataModule
 from forcevision.runner.assemble import serve_features
 from forcevision.runner.evaluate import evaluate, evaluation_trainer
 from forcevision.runner.report import baselines, write_figures, write_outputs
+from forcevision.utils.cpu import machine_record
 from forcevision.utils.outputs import atomic_write_text, run_output_dir
 from forcevision.utils.progress import quiet_mode
 
@@ -49,7 +50,7 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
         tangential=est.target == "xyz",
     )
     dm.setup()
-    precision = canonical_precision(cfg.extract.get("precision") or provenance["extract_precision"])
+    precision = extract_precision(cfg.extract, fallback=provenance["extract_precision"])
     extract = {**to_container(cfg.extract), "precision": precision}
     dm, _ = serve_features(est, dm, extract, cfg.paths.cache_dir, dm.eval_splits)
     bin_width = float(cfg.metrics.bin_width or targets.bin_width)
@@ -70,5 +71,6 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
     metrics["extract_precision"] = precision
     metrics["model"] = to_container(module.hparams.model)
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
+    metrics["machine"] = machine_record()
     write_outputs(out_dir, metrics, rows, **write_figures(out_dir, metrics, rows))
     return metrics

@@ -21,6 +21,7 @@ from forcevision.runner.evaluate import evaluate, evaluation_trainer
 from forcevision.runner.events import event_reports, store_calibration
 from forcevision.runner.report import baselines, finish_loggers, write_figures, write_outputs
 from forcevision.runner.resume import resume_checkpoint
+from forcevision.utils.cpu import machine_record
 from forcevision.utils.outputs import atomic_write_text, run_output_dir
 from forcevision.utils.progress import quiet_mode, training_callbacks
 from forcevision.utils.runtime import keep_freed_memory
@@ -148,6 +149,7 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
             f"({len(dm.recordings)} recording(s)); the numbers below are not results"
         )
     metrics["wall_time_s"] = round(time.perf_counter() - started, 2)
+    metrics["machine"] = machine_record()  # the CPU (model, capability, native precisions) the run ran on
     figures = write_figures(out_dir, metrics, rows, list(trainer.loggers))
     finish_loggers(trainer.loggers)  # TensorBoard's file closed, the wandb run finished: all on disk
     write_outputs(out_dir, metrics, rows, **({"checkpoint": Path(best)} if best else {}), **figures)

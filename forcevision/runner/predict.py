@@ -18,7 +18,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from forcevision.config.components import to_container
-from forcevision.data.features import canonical_precision, resolve_device
+from forcevision.data.features import extract_precision, resolve_device
 from forcevision.data.recording import Recording
 from forcevision.evaluation.metrics import evaluate_arrays
 from forcevision.evaluation.overlay import write_overlay_video
@@ -36,6 +36,7 @@ from forcevision.lit.module import ForceLitModule
 from forcevision.registry import discovery
 from forcevision.runner.assemble import serve_features
 from forcevision.runner.report import baselines, print_summary
+from forcevision.utils.cpu import machine_record
 from forcevision.utils.outputs import atomic_write_text, run_output_dir, write_metrics
 
 __all__ = ["WINDOW_BATCH", "predict_frames", "run", "score"]
@@ -128,7 +129,7 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
     source = detect_source(cfg.source)
     module = load_checkpoint(cfg.ckpt_path)
     recording = read_source(source, cfg, module)
-    precision = canonical_precision(cfg.extract.precision or module.provenance["extract_precision"])
+    precision = extract_precision(cfg.extract, fallback=module.provenance["extract_precision"])
     extract = {**to_container(cfg.extract), "precision": precision, "cache": False}
     predictions, dm = predict_frames(module, recording, extract)
     force = predictions["force"]
@@ -177,6 +178,7 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
             recording=recording.name,
             extract_precision=precision,
             wall_time_s=round(time.perf_counter() - started, 2),
+            machine=machine_record(),
         )
         paths["metrics"] = write_metrics(out_dir / "metrics.json", metrics)
         result["metrics"] = metrics

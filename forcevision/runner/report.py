@@ -19,6 +19,7 @@ from forcevision.evaluation.baselines import median_predictions, nearest_frame_p
 from forcevision.evaluation.metrics import evaluate_arrays
 from forcevision.evaluation.vector_metrics import vector_report
 from forcevision.lit.datamodule import ForceDataModule
+from forcevision.utils.cpu import machine_line
 from forcevision.utils.outputs import write_metrics, write_predictions
 
 __all__ = [
@@ -376,7 +377,8 @@ def event_lines(metrics: Mapping[str, Any], split: str = "test") -> list[str]:
 
 def print_summary(metrics: Mapping[str, Any], paths: Mapping[str, Path], console: Any = None) -> None:
     """The results table (the model beside both baselines per evaluated split, with its MAE ratio to the
-    median baseline), then where each output is; ``console`` is a rich Console (default: stdout)."""
+    median baseline), the machine the numbers came from, then where each output is; ``console`` is a rich
+    Console (default: stdout)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -394,5 +396,7 @@ def print_summary(metrics: Mapping[str, Any], paths: Mapping[str, Path], console
     console.print(table)
     for line in event_lines(metrics):
         console.print(line, soft_wrap=True, highlight=False)
+    if metrics.get("machine"):  # the CPU the numbers came from, as the bench names it
+        console.print(machine_line(metrics["machine"]), soft_wrap=True, highlight=False)
     for name, path in paths.items():
         console.print(f"{name}: {path}", soft_wrap=True, highlight=False)

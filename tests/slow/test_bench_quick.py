@@ -36,6 +36,17 @@ def test_quick_bench_writes_every_key(tmp_path):
         assert isinstance(result[key], float) and result[key] > 0, key
     machine = result["machine"]  # the CPU a number came from is recorded beside it
     assert machine["cpu"] and machine["cpu_capability"] and machine["threads"] >= 1 and machine["torch"]
+    assert machine["precision_auto"] in ("32", "bf16") and isinstance(machine["cpu_flags"], list)
+    # the bench's own wall time, and where it went
+    assert result["wall_time_s"] > 0 and set(result["section_wall_s"]) >= {
+        "matmul",
+        "vgg16",
+        "streams",
+        "onnx",
+    }
+    # VGG16 against the matmul rate of the precision it ran at (auto), both matmul rates measured
+    assert result["vgg16"]["precision"] == machine["precision_auto"]
+    assert result["matmul_fp32_gflops"] > 0 and result["matmul_bf16_gflops"] > 0
     assert result["sequence_head_max_abs_diff"] <= 1e-5 and result["onnx_max_abs_diff"] <= 1e-4
     lite = result["streams"]["lite_pointnet_causal"]["configs"]
     piped = [run for run in lite.values() if run.get("pipeline")]

@@ -97,6 +97,8 @@ def test_fast_dev_run_encodes_only_the_frames_its_batches_read(compose, monkeypa
     assert seen["frames"] <= 3 * (8 + 14)
     assert metrics["quick_check"] == {"targets_per_split": 8, "recordings": 1}
     assert metrics["test"]["n"] == 8
+    machine = metrics["machine"]  # metrics.json names the CPU the numbers came from, and what auto is there
+    assert machine["cpu"] and machine["cpu_capability"] and machine["precision_auto"] in ("32", "bf16")
 
 
 def test_quickstart_quotes_the_current_defaults_and_results():

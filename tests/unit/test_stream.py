@@ -145,7 +145,7 @@ def test_bf16_channels_last_backend_streams_close_to_float32(recording) -> None:
     outputs = _stream(StreamingPredictor(backend, intrinsics=recording.intrinsics), recording)
     streamed = torch.tensor([p.force for p in outputs[14:]])
     torch.testing.assert_close(streamed, reference, rtol=0.05, atol=0.05)
-    with pytest.raises(ValueError, match="extract.precision: unknown precision 'fp8'"):
+    with pytest.raises(ValueError, match=r"^precision: unknown precision 'fp8'; valid: auto, 32, bf16"):
         TorchBackend(module, precision="fp8")
 
 

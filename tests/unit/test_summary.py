@@ -118,3 +118,15 @@ def test_markdown_table_has_a_header_and_one_line_per_row():
         "| test | median | 5.000 | 7.500 | 10.00 | — | 50 | 1.00 |",
         "| test | nearest_frame | 2.500 | 3.750 | 5.00 | 0.600 | 50 | 0.50 |",
     ]
+
+
+def test_the_summary_names_the_machine_the_numbers_came_from(tmp_path: Path):
+    from forcevision.utils.cpu import machine_record
+
+    record = machine_record()
+    buf = io.StringIO()
+    print_summary({**METRICS, "machine": record}, {"run dir": tmp_path}, console=Console(file=buf, width=200))
+    text = buf.getvalue()
+    assert f"machine: {record['cpu']} ({record['cpu_capability']}), bf16 " in text
+    assert f"(auto → {record['precision_auto']})" in text
+    assert text.index("machine:") < text.index(f"run dir: {tmp_path}")

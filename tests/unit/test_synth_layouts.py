@@ -195,7 +195,12 @@ def test_synth_writes_a_stereo_endoscope_layout_whose_printed_command_ingests_it
     from forcevision.cli.synth import main as synth_main
 
     out = tmp_path / "raw"
-    assert synth_main([f"out={out}", "layout=stereo", "n_recordings=1", "frames=12", "rgb_size=96", "quiet=true"]) == 0
+    assert (
+        synth_main(
+            [f"out={out}", "layout=stereo", "n_recordings=1", "frames=12", "rgb_size=96", "quiet=true"]
+        )
+        == 0
+    )
     line = next(x.strip() for x in capsys.readouterr().out.splitlines() if "ingest format=stereo" in x)
     args = dict(a.split("=", 1) for a in line.split()[4:])
     source = Path(args.pop("source"))
