@@ -13,3 +13,6 @@ force_scale: 1.0     # multiplies the force range (the tissue modulus)
 noise: true          # false → ideal sensors: no force/depth noise, no depth holes
 rest_fraction: 0.1   # frames at rest before the first press (the real sample rests 27%: ~190 of 700)
 elastic: false       # true → relaxation off: same scenes and presses, no hysteresis (a control)
+held_out: 0          # this many more recordings after the n_recordings (recording i is the same whatever follows),
+                     # held out whole as test by a training run on the generated data (data.split.held_out,
+                     # if given, decides instead; a user's data.root ignores this)

@@ -1,5 +1,6 @@
 """The device's practical peak: the rate of a large matmul in fp32 and in bf16, the yardstick VGG16's
-extraction rate is read against (at the precision the extraction ran at)."""
+extraction rate is read against (at the precision the extraction ran at; int8's GEMM rate, in
+onnxruntime, is :func:`forcevision.benchmarks.int8.int8_matmul_rate`)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,10 @@ MATMUL_DTYPES = {"32": torch.float32, "bf16": torch.bfloat16}
 
 
 def rate_key(precision: str) -> str:
-    """The key of ``precision``'s rate in :func:`matmul_rates`' result (``fp32_gflops``, ``bf16_gflops``)."""
+    """The key of ``precision``'s rate in :func:`matmul_rates`' result (``fp32_gflops``, ``bf16_gflops``;
+    ``int8_gops`` for the int8 GEMM rate the suite adds, :func:`forcevision.benchmarks.int8.int8_matmul_rate`)."""
+    if precision == "int8":
+        return "int8_gops"
     return f"{'fp32' if precision == '32' else precision}_gflops"
 
 

@@ -2,14 +2,18 @@
 
 Each composition's configurations (:data:`STREAM_CONFIGS`, :data:`PIPELINE_CONFIGS`) are timed side by side
 in one run. Throughput is 1000 / the median interval between outputs, latency a frame's arrival to its force;
-each configuration's forces are compared with the composition's first (fp32) configuration's.
+each configuration's forces are compared with the composition's first (fp32) configuration's. A slot at
+precision ``int8`` (an image encoder) runs as an int8 onnxruntime graph calibrated on the bench's own frames
+(:func:`forcevision.benchmarks.int8.bench_int8_runners`: every other one of the first ``2 × int8_calibration``,
+deterministic), cached in ``int8_cache_dir``; quantising (or loading) it is recorded as ``int8_prepare_s``,
+never inside a rate.
 """
 
 from __future__ import annotations
 
 import tempfile
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +26,7 @@ from forcevision.utils.precision import auto_precision, resolve_precision
 __all__ = [
     "PIPELINE_CONFIGS",
     "STREAM_CONFIGS",
+    "backend_for",
     "difference_to",
     "resolved_configs",
     "stream_comparison",
@@ -88,6 +93,8 @@ def stream_rate(
     rest_depth: np.ndarray | None = None,
     budget_s: float | None = None,
     min_frames: int = 20,
+    int8_calibration: int = 32,
+    int8_cache_dir: str | Path | None = None,
 ) -> dict[str, Any]:
     """All-in streaming rate: for every frame, decode its PNGs and ``push`` it (points, encoders, head).
 
@@ -101,23 +108,30 @@ def stream_rate(
     force, so the time includes the synchronisation. ``rest_depth``: for compositions that read one.
     ``budget_s``: no frame is handed in once that many seconds have passed since the first, if at least
     ``min_frames`` after the warm-up were (a slow stream times fewer of the same frames; None: all).
+    ``int8`` slots (:func:`backend_for`) are calibrated on ``frames`` and kept in ``int8_cache_dir``.
     """
-    from forcevision.inference.backends import TorchBackend, onnx_where_asked
     from forcevision.inference.stream import StreamingPredictor
     from forcevision.inference.stream_pipeline import PipelinedStream
 
     module = untrained_module(model).to(device)
-    backend: Any = TorchBackend(module, precision=precision, channels_last=channels_last)
     arrived: list[float] = []
     done: list[float] = []
     compute: list[float] = []
     forces: list[float] = []
     with tempfile.TemporaryDirectory(prefix="forcevision-bench-stream-") as tmp:
-        if onnx_slots:
-            from forcevision.inference.onnx_backend import OnnxBackend
-
-            export = export_untrained(untrained_module(model), Path(tmp), depth_hw=recording.depth.shape[1:])
-            backend = onnx_where_asked(backend, OnnxBackend(export, threads=ort_threads), onnx_slots)
+        backend, precisions, int8_info = backend_for(
+            module,
+            precision,
+            channels_last,
+            onnx_slots,
+            ort_threads,
+            frames=frames,
+            export=lambda: export_untrained(
+                untrained_module(model), Path(tmp), depth_hw=recording.depth.shape[1:]
+            ),
+            int8_calibration=int8_calibration,
+            int8_cache_dir=int8_cache_dir,
+        )
         lookahead = int(backend.lookahead)
         first_out = max(warmup, int(backend.lookbehind) + lookahead)  # the first timed output's push
         handed = within_budget(frames, budget_s, first_out + max(2, min_frames))
@@ -151,13 +165,56 @@ def stream_rate(
         **stream_timing(arrived, done, compute),
         "frames": len(done),
         "lookahead_frames": lookahead,
-        "precision": dict(backend.precisions) if hasattr(backend, "precisions") else precision,
+        "precision": precisions,
+        "int8": int8_info,
         "onnx_slots": list(onnx_slots),
         "ort_threads": ort_threads,
         "channels_last": channels_last,
         "pipeline": dict(pipeline) if pipeline is not None else None,
         "forces": forces,
     }
+
+
+def backend_for(
+    module: Any,
+    precision: str | Mapping[str, str],
+    channels_last: bool = False,
+    onnx_slots: Sequence[str] = (),
+    ort_threads: int | None = None,
+    *,
+    frames: Sequence[Mapping[str, str]] = (),
+    export: Callable[[], Path] | None = None,
+    int8_calibration: int = 32,
+    int8_cache_dir: str | Path | None = None,
+) -> tuple[Any, dict[str, str], dict[str, Any] | None]:
+    """A stream's backend of ``module``: torch at ``precision`` (a string or per slot), ``onnx_slots`` in
+    onnxruntime (fp32 graphs from ``export()``, an export folder), and ``int8`` slots (image encoders) as
+    int8 graphs calibrated on ``frames`` (:func:`~forcevision.benchmarks.int8.bench_int8_runners`,
+    ``ort_threads`` threads). Returns the backend, the precision per slot (``int8`` where it runs so)
+    and how the int8 graphs were made (None without any)."""
+    from forcevision.inference.backends import TorchBackend, onnx_where_asked
+    from forcevision.inference.int8_slots import split_precision, with_int8
+
+    slots = {slot: enc.input_key for slot, enc in module.estimator.encoders.items()}
+    in_torch, int8 = split_precision(precision if isinstance(precision, Mapping) else str(precision), slots)
+    torch_backend = TorchBackend(module, precision=in_torch, channels_last=channels_last)
+    backend: Any = torch_backend
+    if onnx_slots:
+        from forcevision.inference.onnx_backend import OnnxBackend
+
+        if export is None:
+            raise ValueError(f"onnx_slots {list(onnx_slots)}: give export= (a function making the export)")
+        backend = onnx_where_asked(backend, OnnxBackend(export(), threads=ort_threads), onnx_slots)
+    precisions = {**torch_backend.precisions, **dict.fromkeys(int8, "int8")}
+    if not int8:
+        return backend, precisions, None
+    from forcevision.benchmarks.int8 import bench_int8_runners
+
+    runners, info = bench_int8_runners(
+        module, int8, frames, int8_calibration, int8_cache_dir, threads=ort_threads
+    )
+    prepare = sum(part["prepare_s"] for part in info.values())
+    return with_int8(backend, runners), precisions, {"slots": info, "int8_prepare_s": round(prepare, 1)}
 
 
 def difference_to(reference: Mapping[str, Any], other: Mapping[str, Any]) -> dict[str, float]:
@@ -171,21 +228,30 @@ def difference_to(reference: Mapping[str, Any], other: Mapping[str, Any]) -> dic
     return {"max_abs_diff": diff, "relative_to_spread": diff / spread if spread > 0 else float("nan")}
 
 
-#: streaming configurations timed per composition: (name, torch precision per slot, channels_last,
-#: slots in onnxruntime). The first of each is the reference the others are compared with. ``auto`` is
-#: bf16 where this CPU computes it natively, else fp32 (``forcevision.utils.precision``), and ``{auto}``
-#: in a name is what it resolved to: on an AVX2-only CPU, where bf16 is emulated (~150× slower), the
-#: ``auto`` configurations run fp32, and one that is then another's twin is not timed twice.
+#: streaming configurations timed per composition: (name, precision per slot, channels_last, slots in
+#: onnxruntime). The first of each is the reference the others are compared with. ``auto`` is bf16 where
+#: this CPU computes it natively, else fp32 (``forcevision.utils.precision``), and ``{auto}`` in a name is
+#: what it resolved to: on an AVX2-only CPU, where bf16 is emulated (~150× slower), the ``auto``
+#: configurations run fp32, and one that is then another's twin is not timed twice. ``int8`` runs the image
+#: slot as an int8 onnxruntime graph (static QDQ, calibrated on the bench's frames; :func:`backend_for`).
 STREAM_CONFIGS: dict[str, list[tuple[str, dict[str, str], bool, tuple[str, ...]]]] = {
     "lite_pointnet_causal": [
         ("torch fp32", {}, True, ()),
         ("onnxruntime fp32", {}, False, ("rgb", "points", "head")),
         ("onnxruntime lite0 + head, torch PointNet {auto}", {"points": "auto"}, False, ("rgb", "head")),
         ("torch, PointNet {auto}", {"points": "auto"}, True, ()),
+        (
+            "onnxruntime int8 lite0 + fp32 head, torch PointNet {auto}",
+            {"rgb": "int8", "points": "auto"},
+            False,
+            ("head",),
+        ),
     ],
     "rpctcn_vgg16": [
+        ("torch VGG16 fp32", {}, True, ()),
         ("torch VGG16 {auto}", {"rgb": "auto"}, True, ()),
         ("torch VGG16 {auto}, PointNet {auto}", {"rgb": "auto", "points": "auto"}, True, ()),
+        ("onnxruntime int8 VGG16, torch PointNet {auto}", {"rgb": "int8", "points": "auto"}, False, ()),
     ],
     "dh_tcn_causal": [
         ("torch fp32", {}, False, ()),
@@ -225,6 +291,19 @@ PIPELINE_CONFIGS: dict[str, list[tuple[str, str, int | None, dict[str, Any]]]] =
             2,
             {"early_slots": [], "prepare_threads": 1, "model_threads": 2},
         ),
+        (
+            "pipelined: decode, points, PointNet {auto} (1 thread) → onnxruntime int8 lite0 + head (1 thread)",
+            "onnxruntime int8 lite0 + fp32 head, torch PointNet {auto}",
+            1,
+            {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 1},
+        ),
+        (
+            "pipelined, 3 stages: decode, points → PointNet {auto} (1 thread) → onnxruntime int8 lite0 + head "
+            "(1 thread)",
+            "onnxruntime int8 lite0 + fp32 head, torch PointNet {auto}",
+            1,
+            {"early_slots": ["points"], "early_thread": True, "prepare_threads": 1, "model_threads": 1},
+        ),
     ],
     "rpctcn_vgg16": [
         (
@@ -232,6 +311,12 @@ PIPELINE_CONFIGS: dict[str, list[tuple[str, str, int | None, dict[str, Any]]]] =
             "torch VGG16 {auto}",
             None,
             {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 2},
+        ),
+        (
+            "pipelined: decode, points, PointNet {auto} (1 thread) → onnxruntime int8 VGG16 (2 threads) + head",
+            "onnxruntime int8 VGG16, torch PointNet {auto}",
+            2,
+            {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 1},
         ),
     ],
 }
@@ -262,7 +347,8 @@ def resolved_configs(name: str, device: str = "cpu") -> tuple[dict[str, Backends
         label = label.format(auto=_auto_name(device))
         twin = next((other for other, seen in kept.items() if seen == spec), None)
         if twin is not None:
-            twins[label] = twin
+            if twin != label:  # an entry resolved to the very one before it (VGG16 auto as fp32): not a row
+                twins[label] = twin
         else:
             kept[label] = spec
     return kept, twins
@@ -297,6 +383,8 @@ def stream_comparison(
     pipelined: bool = True,
     rest_depth: np.ndarray | None = None,
     budget_s: float | None = None,
+    int8_calibration: int = 32,
+    int8_cache_dir: str | Path | None = None,
 ) -> dict[str, Any]:
     """Every configuration of :data:`STREAM_CONFIGS` ``[name]`` and (``pipelined``) of
     :data:`PIPELINE_CONFIGS` ``[name]``, side by side: throughput and latency, each one's force
@@ -304,7 +392,8 @@ def stream_comparison(
     0 unless the thread counts change the kernels' sums). ``best`` names the highest throughput at the
     median, ``best_sequential`` the best without a pipeline; the latency is ``best``'s. ``twins``: the
     configurations that resolved to another's backends on this CPU (``auto`` as fp32) and were not
-    timed again; ``budget_s`` bounds each stream's time (:func:`stream_rate`)."""
+    timed again; ``budget_s`` bounds each stream's time (:func:`stream_rate`); ``int8`` slots are
+    calibrated on ``int8_calibration`` of ``frames`` and kept in ``int8_cache_dir``."""
     sequential, plan, twins = _plan(name, pipelined)
     runs: dict[str, dict[str, Any]] = {}
     for label, base, ort_threads, pipeline in plan:
@@ -321,6 +410,8 @@ def stream_comparison(
             ort_threads=ort_threads,
             rest_depth=rest_depth,
             budget_s=budget_s,
+            int8_calibration=int8_calibration,
+            int8_cache_dir=int8_cache_dir,
         )
         if base is not None:
             runs[label]["pipelines"] = base

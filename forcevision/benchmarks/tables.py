@@ -7,11 +7,24 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from forcevision.benchmarks.goals import CLASSES, best_by_precision
 from forcevision.benchmarks.machine import machine_kind, machine_line
 from forcevision.benchmarks.matmul import rate_key
 from forcevision.utils.outputs import atomic_write_text
 
-__all__ = ["END", "START", "device_table", "docs_section", "markers", "stream_table", "tables", "write_docs"]
+__all__ = [
+    "END",
+    "START",
+    "device_table",
+    "docs_section",
+    "extraction_table",
+    "goals_table",
+    "markers",
+    "precision_table",
+    "stream_table",
+    "tables",
+    "write_docs",
+]
 
 #: the prefixes of a CPU kind's section markers in a docs file (:func:`markers`)
 START, END = "<!-- bench:start", "<!-- bench:end"
@@ -69,6 +82,11 @@ def tables(result: Mapping[str, Any]) -> str:
         for name, g in r["onnx"]["graphs"].items()
     ]
     text = _table(rows) + "\n\n" + stream_table(r["streams"])
+    if "goals_avx2" in r:
+        text += "\n\n" + goals_table(r["goals_avx2"])
+        text += "\n\n" + precision_table(r["streams"], bool((r.get("machine") or {}).get("native_bf16")))
+    if "extraction_fractions" in r:
+        text += "\n\n" + extraction_table(r["extraction_fractions"], r.get("matmul") or {})
     for device in ("cuda",):
         if device in r:
             text += "\n\n" + device_table(r[device])
@@ -139,6 +157,68 @@ def device_table(section: Mapping[str, Any]) -> str:
         for name, run in section["streams"].items()
     ]
     return _table(rows)
+
+
+def _value(value: Any, key: str) -> str:
+    if not isinstance(value, int | float):
+        return "—"
+    return f"{value:.1f} fps" if key.endswith("_fps") else f"{value:.3f}" if value < 1 else f"{value:.2f}"
+
+
+def goals_table(goals: Mapping[str, Any]) -> str:
+    """``goals_avx2`` of a result: each goal's stable name (its key in ``bench.json``), the value, the goal
+    and whether it is met, then the int8 accuracy costs (stated, no goal); headed by the machine."""
+    lines = [
+        f"Issue 29's goals for a 2-core AVX2 CPU (`goals_avx2` in bench.json), measured on {goals['machine']}"
+        f"{'' if goals.get('machine_is_avx2_only') else ' (not AVX2-only: met says how this CPU compares)'}:",
+        "",
+        "| goal (`goals_avx2.<key>`) | value | goal | met | from |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for key, entry in goals.items():
+        if not isinstance(entry, Mapping):
+            continue
+        goal = entry.get("goal")
+        met = entry.get("met")
+        lines.append(
+            f"| `{key}` | {_value(entry.get('value'), key)} | "
+            f"{'stated' if goal is None else ('≥ ' + _value(goal, key))} | "
+            f"{'—' if met is None else ('met' if met else 'not met')} | {entry.get('from', '')} |"
+        )
+    return "\n".join(lines)
+
+
+def precision_table(streams: Mapping[str, Any], bf16_native: bool = True) -> str:
+    """Each composition's best throughput (fps p50, sequential or pipelined) per precision class: fp32,
+    bf16 (where this CPU runs it natively) and int8 (the image slot), the configuration named."""
+    classes = [c for c in CLASSES if c != "bf16" or bf16_native]
+    lines = [
+        "| composition | " + " | ".join(f"{c} fps p50 (best configuration)" for c in classes) + " |",
+        "| --- | " + " | ".join("---" for _ in classes) + " |",
+    ]
+    for name, stream in streams.items():
+        best = best_by_precision(stream)
+        cells = [f"{best[c]['fps_p50']:.1f} ({best[c]['label']})" if c in best else "—" for c in classes]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def extraction_table(fractions: Mapping[str, Any], matmul: Mapping[str, Any]) -> str:
+    """VGG16's extraction per precision against the matmul (GEMM) rate of that precision on this CPU."""
+    lines = [
+        "| VGG16 extraction | ms / frame (batch) | G(FL)OP/s | matmul rate of the precision | fraction |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for precision, f in fractions.items():
+        n = matmul.get("n") if precision != "int8" else (matmul.get("runs") or {}).get("int8", {}).get("n")
+        kernel = (
+            "int8 GEMM, onnxruntime MatMulInteger" if precision == "int8" else f"{precision} torch matmul"
+        )
+        lines.append(
+            f"| {precision} | {f['ms_per_frame']:.1f} ({f['batch']}) | {f['gflops']:.0f} | "
+            f"{f['peak_gflops']:.0f} ({kernel}, {n}²) | {f['fraction']:.2f} |"
+        )
+    return "\n".join(lines)
 
 
 def stream_table(streams: Mapping[str, Any]) -> str:

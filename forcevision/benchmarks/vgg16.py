@@ -1,4 +1,4 @@
-"""VGG16's feature extraction rate, fp32 against ``auto`` (bf16 weights + channels_last where native), and its flops."""
+"""VGG16's feature extraction rate, fp32 against ``auto`` (bf16 weights + channels_last where native) or int8, and its flops."""
 
 from __future__ import annotations
 
@@ -42,6 +42,24 @@ def _rate(
     return timing.ms / len(x), timing
 
 
+def _fast_backend(used: str, device: str, x: torch.Tensor, calibration: Any, cache_dir: Any) -> Any:
+    """The backend of the non-fp32 run: torch bf16 (channels_last), or the rgb slot as an int8 graph
+    calibrated on ``calibration`` (None: the timed frames ``x``), CPU only."""
+    from forcevision.inference.backends import TorchBackend
+
+    module = untrained_module(RPCTCN_VGG16).to(device)
+    if used != "int8":
+        return TorchBackend(module, precision={"rgb": used}, channels_last=True)
+    if not str(device).startswith("cpu"):
+        raise ValueError(f"precision int8: onnxruntime runs the int8 graph on the CPU, not {device!r}")
+    from forcevision.inference.int8 import quantize_image_encoder
+    from forcevision.inference.int8_slots import with_int8
+
+    frames = x if calibration is None else calibration
+    runner = quantize_image_encoder(module.estimator.encoders["rgb"], frames, cache_dir)
+    return with_int8(TorchBackend(module), {"rgb": runner})
+
+
 def vgg16_extraction(
     batch: int = 8,
     repeats: int = 3,
@@ -49,9 +67,14 @@ def vgg16_extraction(
     precision: str = "auto",
     budget_s: float | None = None,
     device: str = "cpu",
+    calibration: torch.Tensor | None = None,
+    int8_cache_dir: Any = None,
 ) -> dict[str, Any]:
     """VGG16 (to ReLU(fc6)) feature extraction at ``batch``: fp32, and at ``precision`` (``auto``: bf16 where
     ``device`` runs it natively) with channels_last, when that is not fp32 (emulated bf16 is not timed).
+    ``int8``: the encoder as an int8 onnxruntime graph (CPU) calibrated on ``calibration`` (uint8 frames
+    of ``size``; None: the timed random frames, which gives a rate but not a representative accuracy),
+    kept in ``int8_cache_dir``; read its rate against the int8 GEMM rate (``rate_key("int8")``).
 
     Returns ms per frame and GFLOP/s at both (``fp32_*``; ``ms_per_frame``, ``gflops`` at ``precision``, the
     resolved name), GFLOP per frame, the relative feature difference to fp32, and each timing's runs.
@@ -79,9 +102,7 @@ def vgg16_extraction(
     }
     if used != "32":
         del fp32
-        fast = TorchBackend(
-            untrained_module(RPCTCN_VGG16).to(device), precision={"rgb": used}, channels_last=True
-        )
+        fast = _fast_backend(used, device, x, calibration, int8_cache_dir)
         feats = fast.encode("rgb", x)
         ms, timing = _rate(fast, x, repeats, budget_s, device)
         out.update(

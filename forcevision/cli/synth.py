@@ -27,7 +27,7 @@ def run(cfg: DictConfig) -> int:
     quiet = opts.pop("quiet", None)
     layout, ros_version = str(opts.pop("layout")), int(opts.pop("ros_version"))
     baseline = float(opts.pop("baseline"))
-    total = int(opts["n_recordings"]) * int(opts["frames"])
+    total = (int(opts["n_recordings"]) + int(opts.get("held_out") or 0)) * int(opts["frames"])
     start = time.perf_counter()
     with quiet_mode(quiet):  # the bar: forcevision.utils.progress (generate_recordings draws it)
         if layout == "stereo":

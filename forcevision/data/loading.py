@@ -17,6 +17,16 @@ def _is_gao2018(folder: Path) -> bool:
     )
 
 
+def synthetic_held_out(data: Mapping[str, Any]) -> int | None:
+    """The recordings a ``data`` config holds out whole because it generates them as such: the last
+    ``data.synthetic.held_out`` where the data is generated (``root`` null or ``format: synthetic``), else None
+    (a user's ``data.root`` is split as ``data.split`` says, whatever the synthetic block holds)."""
+    if data.get("root") is not None and data.get("format") != "synthetic":
+        return None
+    count = int((data.get("synthetic") or {}).get("held_out") or 0)
+    return count or None
+
+
 def load_recordings(data: Mapping[str, Any]) -> list[Recording]:
     """Recordings named by the ``data`` config (``root`` null → generated synthetic benchmark).
 

@@ -15,7 +15,7 @@ from forcevision.data.datasets import WindowDataset, collate_windows
 from forcevision.data.deformation import REST_IMAGE_INPUTS, fit_rest_depths
 from forcevision.data.features import uses_rest_depth
 from forcevision.data.frames import PointCloudSpec
-from forcevision.data.loading import load_recordings
+from forcevision.data.loading import load_recordings, synthetic_held_out
 from forcevision.data.numerics import apply_policy, check_on_nan, feature_faults, recording_faults
 from forcevision.data.quality import handle_depth_glitches
 from forcevision.data.recording import Recording
@@ -150,7 +150,7 @@ class ForceDataModule(L.LightningDataModule):
             seed=int(split.get("seed") or 0),
             gap=None if gap is None else int(gap),
             calibration=float(split.get("calibration") or 0.0),
-            held_out=split.get("held_out"),
+            held_out=split["held_out"] if split.get("held_out") is not None else synthetic_held_out(self.cfg),
             **{k: split.get(k) for k in HELD_OUT_KEYS},
         )
         self._drop_nonfinite_inputs()

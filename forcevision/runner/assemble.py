@@ -96,14 +96,15 @@ _PER_RECORDING_SPLITS = ("blocked", "random")
 
 
 def quick_check_data(data: Mapping[str, Any]) -> dict[str, Any]:
-    """The data config a quick check reads: the synthetic benchmark's first recording alone where the split
-    cuts every recording alike (recording i does not depend on how many follow it), else ``data`` as is."""
+    """The data config a quick check reads: the synthetic benchmark's first recording alone (none held out)
+    where the split cuts every recording alike (recording i does not depend on how many follow it), else
+    ``data`` as is."""
     split = data.get("split")
     method = "all" if split == "all" else (split or {}).get("method") or "blocked"
     synthetic = data.get("root") is None or data.get("format") == "synthetic"
     if not synthetic or method not in _PER_RECORDING_SPLITS:
         return dict(data)
-    return {**data, "synthetic": {**(data.get("synthetic") or {}), "n_recordings": 1}}
+    return {**data, "synthetic": {**(data.get("synthetic") or {}), "n_recordings": 1, "held_out": 0}}
 
 
 def serve_features(

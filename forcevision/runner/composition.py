@@ -168,7 +168,7 @@ def recording_summaries(data: Mapping[str, Any]) -> list[RecordingSummary] | Non
         options = {**defaults, **syn}
         if not all(k in options for k in ("frames", "n_recordings", "preset", "seed")):
             return None
-        n, count = int(options["frames"]), int(options["n_recordings"])
+        n, count = int(options["frames"]), int(options["n_recordings"]) + int(options.get("held_out") or 0)
         preset, seed = options["preset"], options["seed"]
         has = frozenset({"rgb", "depth", "state"})
         fields = synthetic_state_fields(int(options.get("n_tools") or 1))

@@ -348,6 +348,7 @@ def generate_recordings(
     noise: bool = True,
     rest_fraction: float = REST_FRACTION,
     elastic: bool = False,
+    held_out: int = 0,
     progress: Callable[[int], None] | None = None,
     on_scene: SceneHook | None = None,
 ) -> list[Recording]:
@@ -357,7 +358,9 @@ def generate_recordings(
     ``n_tools`` (1 or 2) instruments press at once; ``force_scale`` scales the force range (the modulus);
     ``noise`` False gives ideal sensors (no force/depth noise, no depth holes); ``rest_fraction`` is the share
     of frames at rest before the first press; ``elastic`` True switches relaxation off (a control: same scene,
-    same presses, no hysteresis). ``progress`` gets frame counts; None → the shared bar of
+    same presses, no hysteresis). ``held_out`` more recordings follow the ``n_recordings`` (recording i is
+    the same whatever follows it): the ones a training run holds out whole as test
+    (:func:`forcevision.data.loading.synthetic_held_out`). ``progress`` gets frame counts; None → the shared bar of
     :mod:`forcevision.utils.progress` (drawn on a terminal only, never in quiet mode). ``on_scene(scene,
     contacts, tools)``, if given, is called after each recording is rendered (the recordings are unchanged).
     """
@@ -370,7 +373,9 @@ def generate_recordings(
         raise ValueError(f"frames must be >= 8, got {frames}")
     if n_tools not in (1, 2):
         raise ValueError(f"n_tools must be 1 or 2, got {n_tools}")
-    plan = recording_plan(n_recordings, views)
+    if int(held_out) < 0:
+        raise ValueError(f"held_out must be >= 0 (recordings after the n_recordings), got {held_out}")
+    plan = recording_plan(n_recordings + int(held_out), views)
     with progress_bar(
         len(plan) * frames, f"synth {preset}: rendering frames", enabled=progress is None
     ) as bar:

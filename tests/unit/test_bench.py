@@ -370,7 +370,11 @@ def test_auto_configurations_that_are_twins_on_an_avx2_cpu_are_timed_once(monkey
     monkeypatch.setattr(cpu, "cpu_flags", lambda *_: ["avx2"])
     monkeypatch.setattr(cpu, "cpu_capability", lambda: "AVX2")
     kept, twins = stream.resolved_configs("rpctcn_vgg16")
-    assert kept == {"torch VGG16 fp32": ({}, True, ())}
+    # "torch VGG16 {auto}" is the fp32 entry itself here: neither timed again nor a row of its own
+    assert kept == {
+        "torch VGG16 fp32": ({}, True, ()),
+        "onnxruntime int8 VGG16, torch PointNet fp32": ({"rgb": "int8"}, False, ()),
+    }
     assert twins == {"torch VGG16 fp32, PointNet fp32": "torch VGG16 fp32"}
     kept, twins = stream.resolved_configs("lite_pointnet_causal")
     assert "onnxruntime lite0 + head, torch PointNet fp32" in kept and twins == {
@@ -381,4 +385,10 @@ def test_auto_configurations_that_are_twins_on_an_avx2_cpu_are_timed_once(monkey
     kept, twins = stream.resolved_configs("rpctcn_vgg16")
     assert (
         kept["torch VGG16 bf16, PointNet bf16"] == ({"rgb": "bf16", "points": "bf16"}, True, ()) and not twins
+    )
+    assert kept["torch VGG16 fp32"] == ({}, True, ())  # the fp32 stream is timed beside bf16 and int8
+    assert kept["onnxruntime int8 VGG16, torch PointNet bf16"] == (
+        {"rgb": "int8", "points": "bf16"},
+        False,
+        (),
     )

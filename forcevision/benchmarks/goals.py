@@ -1,0 +1,136 @@
+"""Issue 29's goals for a 2-core AVX2 CPU, read off one bench result: each number, its goal, met or not.
+
+A stream configuration's *precision class* is what its slots run at (:func:`precision_class`): ``int8``
+when an image slot runs as an int8 graph, else ``bf16`` when any slot runs bf16, else ``fp32`` (torch or
+onnxruntime). :func:`best_by_precision` is each class's best throughput (sequential or pipelined) of a
+composition, the rows of the stream × precision table; :func:`goals_record` puts the goal numbers under
+stable names (:data:`GOALS_AVX2`) in ``bench.json``'s ``goals_avx2``, with the goal and whether it is met
+beside each, and the int8 image slot's accuracy cost (its relative feature difference to fp32 on the
+bench's held-out frames; the force-MAE cost only where ``bench/int8.py --mae`` wrote it to a file).
+The goals are for a 2-core AVX2 CPU: on another CPU ``met`` says how that machine compares.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = [
+    "CLASSES",
+    "GOALS_AVX2",
+    "avx2_only",
+    "best_by_precision",
+    "extraction_fractions",
+    "goals_record",
+    "precision_class",
+]
+
+#: the precision classes of a stream configuration, in the order tables show them
+CLASSES = ("fp32", "bf16", "int8")
+#: goal name → (what it reads: a stream's precision class, or an extraction fraction; the goal, ≥)
+#: the fraction goals follow the bench's existing extraction target (≥ 0.40 of the matmul rate)
+GOALS_AVX2: dict[str, tuple[str, str, float]] = {
+    "lite_stream_fp32_fps": ("lite_pointnet_causal", "fp32", 30.0),
+    "lite_stream_int8_fps": ("lite_pointnet_causal", "int8", 45.0),
+    "vgg16_stream_fp32_fps": ("rpctcn_vgg16", "fp32", 4.0),
+    "vgg16_stream_int8_fps": ("rpctcn_vgg16", "int8", 10.0),
+    "vgg16_extract_fraction_fp32_peak": ("extraction", "fp32", 0.40),
+    "vgg16_extract_int8_fraction_int8_peak": ("extraction", "int8", 0.40),
+}
+
+
+def precision_class(precision: Mapping[str, str] | str) -> str:
+    """``int8`` if any slot runs int8, else ``bf16`` if any runs bf16, else ``fp32``."""
+    values = set(precision.values()) if isinstance(precision, Mapping) else {str(precision)}
+    return "int8" if "int8" in values else "bf16" if "bf16" in values else "fp32"
+
+
+def best_by_precision(stream: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """A composition's best configuration per precision class (fps p50), ``{class: {label, fps_p50,
+    fps_p99, latency_ms_p50, difference_to_first}}``; a class without a configuration is absent."""
+    best: dict[str, dict[str, Any]] = {}
+    for label, run in stream["configs"].items():
+        kind = precision_class(run.get("precision") or {})
+        if kind not in best or run["fps_p50"] > best[kind]["fps_p50"]:
+            best[kind] = {
+                "label": label,
+                "fps_p50": run["fps_p50"],
+                "fps_p99": run["fps_p99"],
+                "latency_ms_p50": run["latency_ms_p50"],
+                "difference_to_first": (run.get("difference_to_first") or {}).get("relative_to_spread"),
+            }
+    return best
+
+
+def extraction_fractions(result: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """VGG16's extraction rate over the matmul rate of its precision: fp32 (``vgg16`` over the fp32 matmul),
+    bf16 where it ran (over the bf16 matmul) and int8 (``int8.vgg16``'s int8 graph, largest batch timed,
+    VGG16's multiply-add count ÷ its time, over the int8 GEMM rate; its leading convolutions kept in
+    float, if any, count as int8 work). ``{precision: {gflops, peak_gflops, fraction, ms_per_frame}}``."""
+    vgg, rates = result["vgg16"], result["matmul"]
+    out: dict[str, dict[str, Any]] = {
+        "fp32": _fraction(vgg["fp32_gflops"], rates["fp32_gflops"], vgg["fp32_ms_per_frame"], vgg["batch"])
+    }
+    if vgg.get("precision") == "bf16":
+        out["bf16"] = _fraction(vgg["gflops"], rates["bf16_gflops"], vgg["ms_per_frame"], vgg["batch"])
+    int8 = (result.get("int8") or {}).get("vgg16")
+    if int8 and "int8_gops" in rates:
+        batch = str(max(int(b) for b in int8["ms_per_frame"]["onnx_int8"]))
+        ms = float(int8["ms_per_frame"]["onnx_int8"][batch])
+        gops = float(vgg["gflop_per_frame"]) / (ms * 1e-3)
+        out["int8"] = _fraction(gops, rates["int8_gops"], ms, int(batch))
+    return out
+
+
+def _fraction(rate: float, peak: float, ms: float, batch: int) -> dict[str, Any]:
+    return {"gflops": rate, "peak_gflops": peak, "fraction": rate / peak, "ms_per_frame": ms, "batch": batch}
+
+
+def avx2_only(machine: Mapping[str, Any]) -> bool:
+    """Whether the result's machine is the goals' kind: torch dispatches to AVX2 (no AVX-512 kernels)."""
+    return str(machine.get("cpu_capability") or "").upper() == "AVX2"
+
+
+def _entry(value: float | None, goal: float, source: str) -> dict[str, Any]:
+    finite = value is not None and math.isfinite(value)
+    return {"value": value, "goal": goal, "met": bool(finite and value >= goal), "from": source}
+
+
+def goals_record(result: Mapping[str, Any]) -> dict[str, Any]:
+    """``goals_avx2``: each of :data:`GOALS_AVX2` as ``{value, goal, met, from}`` (``from``: where in the
+    result the value is), the int8 image slots' accuracy cost, and the machine they were measured on."""
+    machine = result.get("machine") or {}
+    fractions = extraction_fractions(result)
+    out: dict[str, Any] = {
+        "machine": f"{machine.get('cpu')} ({machine.get('cpu_capability')}), {machine.get('threads')} threads",
+        "machine_is_avx2_only": avx2_only(machine),
+        "note": "goals for a 2-core AVX2 CPU, ≥ each goal; on another CPU, met says how it compares",
+    }
+    for key, (what, kind, goal) in GOALS_AVX2.items():
+        if what == "extraction":
+            got = fractions.get(kind)
+            source = "vgg16 ÷ matmul.fp32_gflops" if kind == "fp32" else "int8.vgg16 ÷ matmul.int8_gops"
+            out[key] = _entry(got["fraction"] if got else None, goal, source)
+            continue
+        best = best_by_precision(result["streams"][what]).get(kind)
+        source = f"streams.{what}.configs[{best['label']!r}].fps_p50" if best else f"no {kind} stream"
+        out[key] = _entry(best["fps_p50"] if best else None, goal, source)
+    for name, section in (result.get("int8") or {}).items():
+        if isinstance(section, Mapping) and "relative_difference_vs_torch_fp32" in section:
+            out[f"{name}_int8_relative_feature_difference"] = {
+                "value": section["relative_difference_vs_torch_fp32"].get("onnx_int8"),
+                "goal": None,
+                "met": None,
+                "from": f"int8.{name}: median ||f_int8 − f_fp32|| / ||f_fp32|| over held-out bench frames",
+            }
+    mae = (result.get("int8") or {}).get("mae")
+    if mae:
+        costs = [m["test_mae_int8_minus_fp32"] for m in mae["runs"] if "test_mae_int8_minus_fp32" in m]
+        out["int8_test_mae_cost_n"] = {
+            "value": sum(costs) / len(costs) if costs else None,
+            "goal": None,
+            "met": None,
+            "from": f"{mae['file']} (bench/int8.py --mae, not run by the bench)",
+        }
+    return out
