@@ -85,7 +85,8 @@ def test_every_layout_at_full_size_ingests_back_to_the_benchmark(tmp_path: Path)
 
 @pytest.mark.slow
 def test_every_lossless_layout_trains_the_main_job_to_the_in_memory_metrics(tmp_path: Path) -> None:
-    reference = _train(tmp_path, "memory", MAIN)
+    # the stores hold the benchmark's six recordings; in memory, none generated to be held out either
+    reference = _train(tmp_path, "memory", [*MAIN, "data.synthetic.held_out=0"])
     layouts = ["store", "folder"]
     try:
         import rosbags  # noqa: F401

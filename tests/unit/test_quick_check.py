@@ -114,8 +114,8 @@ def test_quickstart_quotes_the_current_defaults_and_results():
     assert "experiment=contact_tcn_ensemble_liver" in (ROOT / "Makefile").read_text()
     result = re.search(r"test MAE ([\d.]+) ± ([\d.]+) N against ([\d.]+) N for the median", text)
     results = (ROOT / "docs/results.md").read_text()
-    main_row = re.search(r"\| contact_tcn .*?\| 3 \| \*\*([\d.]+) ± ([\d.]+)\*\*", results)
-    median_row = re.search(r"\| baseline: median \| 3 \| ([\d.]+) \|", results)
+    main_row = re.search(r"\| AVX512 \(the CPU's own\) \| 0–4 \| [^|]+ \| \*\*([\d.]+) ± ([\d.]+)\*\*", results)
+    median_row = re.search(r"\| baseline: median \| \| ([\d.]+) \|", results)
     assert result and main_row and median_row
     assert result.groups() == (main_row[1], main_row[2], median_row[1])
     frames = re.search(r"encodes (\d+) frames with VGG16 instead of (\d+)", text)

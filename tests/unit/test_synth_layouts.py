@@ -129,7 +129,7 @@ def test_lab_clock_rates_are_what_the_written_logs_hold(small_recording, tmp_pat
     assert first == int(small_recording.t[0]) - 12_000_000
 
 
-TRAIN_SMALL = {"n_recordings": 2, "frames": 120, "rgb_size": 64, "depth_size": 48}
+TRAIN_SMALL = {"n_recordings": 2, "frames": 120, "rgb_size": 64, "depth_size": 48, "held_out": 0}
 QUICK = ["experiment=contact_tcn_ensemble_liver", "model.members=1", "trainer.max_epochs=2", "logger=none"]
 
 
