@@ -29,14 +29,14 @@ __all__ = [
 #: the precision classes of a stream configuration, in the order tables show them
 CLASSES = ("fp32", "bf16", "int8")
 #: goal name → (what it reads: a stream's precision class, or an extraction fraction; the goal, ≥)
-#: the fraction goals follow the bench's existing extraction target (≥ 0.40 of the matmul rate)
+#: the fraction goals are issue 29's: VGG16 extraction at ≥ 70 % of the matmul rate of the precision it runs in
 GOALS_AVX2: dict[str, tuple[str, str, float]] = {
     "lite_stream_fp32_fps": ("lite_pointnet_causal", "fp32", 30.0),
     "lite_stream_int8_fps": ("lite_pointnet_causal", "int8", 45.0),
     "vgg16_stream_fp32_fps": ("rpctcn_vgg16", "fp32", 4.0),
     "vgg16_stream_int8_fps": ("rpctcn_vgg16", "int8", 10.0),
-    "vgg16_extract_fraction_fp32_peak": ("extraction", "fp32", 0.40),
-    "vgg16_extract_int8_fraction_int8_peak": ("extraction", "int8", 0.40),
+    "vgg16_extract_fraction_fp32_peak": ("extraction", "fp32", 0.70),
+    "vgg16_extract_int8_fraction_int8_peak": ("extraction", "int8", 0.70),
 }
 
 

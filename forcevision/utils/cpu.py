@@ -24,6 +24,7 @@ __all__ = [
     "cpu_capability",
     "cpu_flags",
     "cpu_model",
+    "kernel_limits",
     "machine_kind",
     "machine_line",
     "machine_record",
@@ -124,7 +125,22 @@ def machine_record() -> dict[str, Any]:
         "threads": torch.get_num_threads(),
         "torch": torch.__version__,
         "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+        "kernel_limits": kernel_limits(),
     }
+
+
+#: the environment variables that limit the kernels torch, oneDNN and MKL dispatch to (an AVX2 CPU's, on a newer one)
+KERNEL_LIMIT_VARS = (
+    "ATEN_CPU_CAPABILITY",
+    "ONEDNN_MAX_CPU_ISA",
+    "DNNL_MAX_CPU_ISA",
+    "MKL_ENABLE_INSTRUCTIONS",
+)
+
+
+def kernel_limits() -> dict[str, str]:
+    """The :data:`KERNEL_LIMIT_VARS` set in this process: a result made with them is the limited CPU's, not this one's."""
+    return {k: os.environ[k] for k in KERNEL_LIMIT_VARS if os.environ.get(k)}
 
 
 def machine_kind(record: Mapping[str, Any]) -> str:
@@ -139,7 +155,9 @@ def machine_line(record: Mapping[str, Any] | None = None) -> str:
     bf16 = ""
     if "native_bf16" in r:
         bf16 = f", bf16 {'native' if r['native_bf16'] else 'emulated'} (auto → {r.get('precision_auto')})"
+    limits = r.get("kernel_limits") or {}
+    limited = f", kernels limited by {' '.join(f'{k}={v}' for k, v in limits.items())}" if limits else ""
     return (
-        f"machine: {machine_kind(r)}{bf16}, {r['cpus']} CPUs, {r['threads']} torch threads, "
+        f"machine: {machine_kind(r)}{bf16}{limited}, {r['cpus']} CPUs, {r['threads']} torch threads, "
         f"torch {r['torch']}, {r['platform']}{gpu}"
     )

@@ -194,3 +194,16 @@ def test_the_stream_backend_resolves_auto_per_slot_and_names_a_bad_slot_value(fa
         TorchBackend(module, precision={"state": "fp16"})
     with pytest.raises(ValueError, match=r"^precision: unknown precision 'fp16'; valid: auto"):
         TorchBackend(module, precision="fp16")
+
+
+def test_a_record_made_under_kernel_limits_says_so(monkeypatch):
+    from forcevision.utils.cpu import kernel_limits, machine_line, machine_record
+
+    for var in ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS"):
+        monkeypatch.delenv(var, raising=False)
+    assert kernel_limits() == {} and "limited" not in machine_line(machine_record())
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX2")
+    monkeypatch.setenv("MKL_ENABLE_INSTRUCTIONS", "AVX2")
+    record = machine_record()
+    assert record["kernel_limits"] == {"ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"}
+    assert "kernels limited by ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2" in machine_line(record)
