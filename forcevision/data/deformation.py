@@ -31,6 +31,7 @@ __all__ = [
     "fit_rest_depths",
     "rest_fingerprint",
     "rgb_change_inputs",
+    "valid_depth_stack",
 ]
 
 #: modalities computed from a recording's rest state (their cached features are keyed by it too)
@@ -39,6 +40,22 @@ REST_INPUTS = ("deformation", "indentation", "rgb_change")
 REST_IMAGE_INPUTS = ("rgb_change",)
 #: frames read for the estimate at most (evenly spaced); bounds time and memory on long recordings
 MAX_REST_FRAMES = 256
+
+
+def valid_depth_stack(
+    depth: np.ndarray, frames: Sequence[int] | np.ndarray | None, max_frames: int, what: str
+) -> np.ndarray:
+    """Up to ``max_frames`` evenly spaced frames of ``depth`` [T, h, w] among ``frames`` (default all) as
+    float32, invalid (≤ 0) samples NaN: what a per-pixel statistic over time reads; errors start with ``what``."""
+    depth = np.asarray(depth)
+    if depth.ndim != 3 or depth.shape[1] == 0 or depth.shape[2] == 0:
+        raise ValueError(f"{what}: expected depth frames [T, h, w], got shape {depth.shape}")
+    idx = np.arange(len(depth)) if frames is None else np.unique(np.asarray(frames, dtype=np.int64))
+    if len(idx) == 0:
+        raise ValueError(f"{what}: no frames to estimate it from")
+    stack = depth[evenly_spaced(idx, max_frames)].astype(np.float32)
+    stack[stack <= 0] = np.nan
+    return stack
 
 
 def estimate_rest_depth(
@@ -50,13 +67,7 @@ def estimate_rest_depth(
     is 0 (invalid) in the result, which has ``depth``'s dtype. No force label is read.
     """
     depth = np.asarray(depth)
-    if depth.ndim != 3:
-        raise ValueError(f"rest depth: expected depth frames [T, h, w], got shape {depth.shape}")
-    idx = np.arange(len(depth)) if frames is None else np.unique(np.asarray(frames, dtype=np.int64))
-    if len(idx) == 0:
-        raise ValueError("rest depth: no frames to estimate it from")
-    stack = depth[evenly_spaced(idx, max_frames)].astype(np.float32)
-    stack[stack <= 0] = np.nan
+    stack = valid_depth_stack(depth, frames, max_frames, "rest depth")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels → NaN → 0 below
         rest = np.nanmedian(stack, axis=0)

@@ -33,13 +33,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from forcevision.data.deformation import MAX_REST_FRAMES, valid_depth_stack
 from forcevision.data.recording import Recording
-from forcevision.data.windows import evenly_spaced
 
 __all__ = ["ShaftTips", "locate_shaft_tips", "pressing_tool", "rest_depth_tissue"]
 
-#: frames read for the rest surface at most (evenly spaced)
-MAX_REST_FRAMES = 256
 #: RANSAC draws per line; fixed seed per frame, so a frame's detection does not depend on the others
 RANSAC_DRAWS = 150
 
@@ -81,16 +79,9 @@ def rest_depth_tissue(
     tool (a grey closing that lifted thin near structures off the rest also lifted the real sample's plate
     rim and made it a tool in every frame, so none is done).
     """
-    depth = np.asarray(depth)
-    if depth.ndim != 3 or depth.shape[1] == 0 or depth.shape[2] == 0:
-        raise ValueError(f"shaft tips: expected depth frames [T, h, w], got shape {depth.shape}")
     if band <= 0 or not 0.0 < quantile <= 1.0:
         raise ValueError(f"shaft tips: need band > 0 and quantile in (0, 1], got {band}, {quantile}")
-    idx = np.arange(len(depth)) if frames is None else np.unique(np.asarray(frames, dtype=np.int64))
-    if len(idx) == 0:
-        raise ValueError("shaft tips: no frames to estimate the rest surface from")
-    stack = depth[evenly_spaced(idx, max_frames)].astype(np.float32)
-    stack[stack <= 0] = np.nan
+    stack = valid_depth_stack(depth, frames, max_frames, "shaft tips")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-invalid pixels → NaN → 0
         far = np.nanquantile(stack, quantile, axis=0)
