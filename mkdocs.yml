@@ -41,6 +41,7 @@ nav:
       - Performance: performance.md
   - Notes (the dated record):
       - Index: notes/index.md
+      - "The main job before its EMA (2026-12-24)": notes/2026-12-24-main-job-before-ema.md
       - "The package in layers (2026-12-24)": notes/2026-12-24-restructure.md
       - "Mondrian intervals become the default (2026-12-24)": notes/2026-12-24-mondrian-intervals.md
       - "Calibration frames that select nothing (2026-12-22)": notes/2026-12-22-calibration-selects-nothing.md

@@ -28,7 +28,7 @@ def test_quick_check_targets_refuse_what_lightning_refuses(value):
 
 def test_quick_check_data_keeps_one_synthetic_recording_for_per_recording_splits():
     data = {"root": None, "split": {"method": "blocked"}, "synthetic": {"n_recordings": 6, "frames": 400}}
-    assert assemble.quick_check_data(data)["synthetic"] == {"n_recordings": 1, "frames": 400}
+    assert assemble.quick_check_data(data)["synthetic"] == {"n_recordings": 1, "frames": 400, "held_out": 0}
     assert data["synthetic"]["n_recordings"] == 6  # the caller's config is not mutated
     for kept in (
         {"root": None, "split": {"method": "by_recording"}, "synthetic": {"n_recordings": 6}},
