@@ -24,7 +24,6 @@ import json
 import logging
 import os
 import tempfile
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
@@ -40,6 +39,7 @@ from forcevision.inference.onnx_graph import FEATURES_OUTPUT, export_graph
 from forcevision.inference.onnx_ops import AA_RESIZE_OPSET
 from forcevision.utils.cpu import cpu_flags
 from forcevision.utils.outputs import atomic_write_text
+from forcevision.utils.progress import logger_level
 
 __all__ = [
     "FLOAT_CONV_LADDER",
@@ -204,16 +204,9 @@ class Int8Encoder:
         return torch.from_numpy(out)
 
 
-@contextlib.contextmanager
-def _quiet_quantiser() -> Iterator[None]:
+def _quiet_quantiser() -> contextlib.AbstractContextManager[None]:
     """onnxruntime's quantiser logs advice through the root logger on every call: silence it meanwhile."""
-    root = logging.getLogger()
-    level = root.level
-    root.setLevel(logging.ERROR)
-    try:
-        yield
-    finally:
-        root.setLevel(level)
+    return logger_level(None, logging.ERROR)
 
 
 class _Frames:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from contextlib import AbstractContextManager
 from typing import Any
 
 import lightning as L
@@ -25,22 +25,16 @@ from torch.utils.data import DistributedSampler, Sampler
 
 from forcevision.data.sharding import DEFAULT_TIMEOUT_S, Shard, timeout_s
 from forcevision.lit.sampling import EpochShuffle
+from forcevision.utils.progress import logger_level
 
 __all__ = ["EpochShuffleShare", "leave_process_group", "rank_of", "start_ranks", "unrepeated_share"]
 
 _LIGHTNING_LOGGER = "lightning.pytorch"
 
 
-@contextmanager
-def _lightning_quiet() -> Iterator[None]:
+def _lightning_quiet() -> AbstractContextManager[None]:
     """The probe trainer's start-up lines ("GPU available …") are the real trainer's to print."""
-    log = logging.getLogger(_LIGHTNING_LOGGER)
-    level = log.level
-    log.setLevel(logging.WARNING)
-    try:
-        yield
-    finally:
-        log.setLevel(level)
+    return logger_level(_LIGHTNING_LOGGER, logging.WARNING)
 
 
 def _script_launched(trainer: L.Trainer) -> bool:

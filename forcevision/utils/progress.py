@@ -25,6 +25,7 @@ from contextlib import contextmanager
 from typing import Any, TypeVar
 
 __all__ = [
+    "logger_level",
     "PROGRESS_ENV",
     "QUIET_ENV",
     "Bar",
@@ -56,6 +57,18 @@ def _env_flag(name: str) -> bool:
 def is_quiet() -> bool:
     """Whether quiet mode is on: an entry config's ``quiet: true`` (inside :func:`quiet_mode`) or the env."""
     return _quiet_config or _env_flag(QUIET_ENV)
+
+
+@contextmanager
+def logger_level(name: str | None, level: int) -> Iterator[None]:
+    """Within the block, logger ``name`` (None: the root logger) at ``level``; its own level restored after."""
+    log = logging.getLogger(name)
+    saved = log.level
+    log.setLevel(level)
+    try:
+        yield
+    finally:
+        log.setLevel(saved)
 
 
 @contextmanager
