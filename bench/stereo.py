@@ -4,6 +4,7 @@ default synthetic liver benchmark, and what depth-reading models make of it.
     python bench/stereo.py depth [--baselines 0.005 0.02 0.04] [--every 5]
     python bench/stereo.py stores --out DIR [--baselines 0.04 0.005]
     python bench/stereo.py train --stores DIR [--experiments dh_tcn_liver contact_tcn_ensemble_liver] [--seeds 0]
+    python bench/stereo.py resolution [--scales 1 2 4 6] [--baseline 0.04]
 
 ``depth``: per baseline and recording, the median |stereo − true| depth over the tissue's valid pixels (mm),
 the share of tissue pixels with a depth, the dimple's error (median |(stereo − stereo rest) − (true − true
@@ -15,7 +16,12 @@ benchmark.yaml, liver, 6 × 400 frames, 224² RGB). ``stores``: DIR/sensor holds
 (the Kinect-style depth camera, 151²), DIR/true the same recordings with the noise-free depth on the left RGB
 grid, DIR/stereo-<mm>mm with the stereo depth (the RGB grid, the RGB camera's intrinsics); everything else
 is the same. ``train``: each experiment (``python -m forcevision experiment=E seed=S data.root=DIR/<kind>``)
-on every kind of store, one run at a time; test MAE and its ratio to the sensor's. Prints JSON.
+on every kind of store, one run at a time; test MAE and its ratio to the sensor's. ``resolution``: is the
+depth error the camera's or the scene's? Each of the benchmark's six scenes (field and viewpoint; no tool,
+no press: the rest surface the main job reads) seen by the stereo pair rendered at ``scale`` × the 224 px
+grid (focal length × scale, same field of view and baseline): the median |stereo − true| depth over the
+tissue on that grid and after a block median back onto the 224 px grid, the signed median, the valid
+share and the matcher's seconds per pair (``depth_range`` 0.6–1.0 m). Prints JSON.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import os
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -35,9 +42,16 @@ import torch
 import yaml
 
 from forcevision.benchmarks.machine import machine_record
-from forcevision.data.stereo_depth import StereoRig
+from forcevision.data.stereo_depth import StereoCalibration, StereoRig
 from forcevision.data.store import write_store
-from forcevision.synth.stereo import generate_stereo_recordings, with_stereo_depth, with_true_depth
+from forcevision.synth.generate import generate_recordings
+from forcevision.synth.render import Camera, Pose, SurfaceView
+from forcevision.synth.stereo import (
+    SPECIMEN_HEIGHT,
+    generate_stereo_recordings,
+    with_stereo_depth,
+    with_true_depth,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -99,6 +113,79 @@ def depth(baselines: list[float], every: int) -> dict[str, Any]:
             json.dumps({k: v for k, v in out[f"{baseline * 1e3:g}mm"].items() if k != "recordings"}),
             file=sys.stderr,
         )
+    return out
+
+
+def _scaled(cam: Camera, scale: int) -> Camera:
+    """``cam``'s field of view on a grid ``scale`` × finer (pixel centres kept where they were)."""
+    return Camera(
+        cam.size * scale,
+        cam.fx * scale,
+        cam.fy * scale,
+        (cam.cx + 0.5) * scale - 0.5,
+        (cam.cy + 0.5) * scale - 0.5,
+    )
+
+
+def resolution(scales: list[int], baseline: float) -> dict[str, Any]:
+    """Per scale: the rest surface's stereo depth error on that grid and back on the 224 px one (module
+    docstring), medians over the benchmark's six scenes."""
+    scenes: list[Any] = []
+    options = {**benchmark_options(), "frames": 40}  # the scenes only: field and viewpoint of each recording
+    generate_recordings(**options, on_scene=lambda scene, *_: scenes.append(scene), progress=lambda n: None)
+    out: dict[str, Any] = {"baseline_m": baseline, "scales": {}}
+    for scale in scales:
+        rows = []
+        for index, scene in enumerate(scenes):
+            cam, preset = _scaled(scene.cam_c, scale), scene.preset
+            left = SurfaceView(cam, scene.pose, scene.field, preset.specular, preset.shininess)
+            right_pose = Pose(scene.pose.origin - np.array([baseline, 0.0, 0.0]), scene.pose.axes)
+            right = SurfaceView(cam, right_pose, scene.field, preset.specular, preset.shininess)
+            k = np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
+            calib = StereoCalibration(
+                k,
+                np.zeros(5),
+                k.copy(),
+                np.zeros(5),
+                np.eye(3),
+                np.array([-baseline, 0.0, 0.0]),
+                (cam.size,) * 2,
+            )
+            rig = StereoRig(calib, depth_range=[0.6, 1.0])
+            start = time.perf_counter()
+            d, ok = rig.depth(left.rgb0, right.rgb0)
+            seconds = time.perf_counter() - start
+            tissue = scene.field.sample(scene.field.height, left.x, left.y) > SPECIMEN_HEIGHT
+            seen = ok & tissue
+            error = (d - left.z)[seen] * 1e3
+            n = scene.cam_c.size  # back onto the 224 px grid: the median of each block's valid depths
+            blocks = (
+                np.where(ok, d, np.nan).reshape(n, scale, n, scale).transpose(0, 2, 1, 3).reshape(n, n, -1)
+            )
+            with warnings.catch_warnings():  # a block with no valid depth stays NaN, silently
+                warnings.simplefilter("ignore", RuntimeWarning)
+                coarse = np.nanmedian(blocks, axis=-1) if scale > 1 else blocks[..., 0]
+            v = scene.vc
+            coarse_tissue = scene.field.sample(scene.field.height, v.x, v.y) > SPECIMEN_HEIGHT
+            coarse_seen = np.isfinite(coarse) & coarse_tissue
+            rows.append(
+                {
+                    "recording": index,
+                    "median_error_mm": round(float(np.median(np.abs(error))), 3),
+                    "signed_median_mm": round(float(np.median(error)), 3),
+                    "median_error_224_mm": round(
+                        float(np.median(np.abs(coarse - v.z)[coarse_seen])) * 1e3, 3
+                    ),
+                    "tissue_valid_share": round(float(seen.sum() / tissue.sum()), 3),
+                    "seconds_per_pair": round(seconds, 3),
+                }
+            )
+        summary = {
+            key: float(np.median([r[key] for r in rows]))
+            for key in ("median_error_mm", "median_error_224_mm", "tissue_valid_share", "seconds_per_pair")
+        }
+        out["scales"][str(scale)] = {"pixels": scenes[0].cam_c.size * scale, **summary, "scenes": rows}
+        print(json.dumps({"scale": scale, **summary}), file=sys.stderr, flush=True)
     return out
 
 
@@ -170,11 +257,17 @@ def main(argv: list[str] | None = None) -> int:
     tr.add_argument("--experiments", nargs="+", default=["dh_tcn_liver", "contact_tcn_ensemble_liver"])
     tr.add_argument("--seeds", type=int, nargs="+", default=[0])
     tr.add_argument("--runs", type=Path, default=ROOT / "outputs/bench_stereo")
+    rs = sub.add_parser("resolution")
+    rs.add_argument("--scales", type=int, nargs="+", default=[1, 2, 4, 6])
+    rs.add_argument("--baseline", type=float, default=0.04)
     args = parser.parse_args(argv)
-    if args.command == "depth":
+    if args.command in ("depth", "resolution"):
         os.environ.setdefault("OMP_NUM_THREADS", "1")
         cv2.setNumThreads(1)
         torch.set_num_threads(1)
+    if args.command == "resolution":
+        result = resolution(args.scales, args.baseline)
+    elif args.command == "depth":
         result = depth(args.baselines, args.every)
     elif args.command == "stores":
         result = stores(args.out.resolve(), args.baselines)

@@ -8,6 +8,13 @@ stable names (:data:`GOALS_AVX2`) in ``bench.json``'s ``goals_avx2``, with the g
 beside each, and the int8 image slot's accuracy cost (its relative feature difference to fp32 on the
 bench's held-out frames; the force-MAE cost only where ``bench/int8.py --mae`` wrote it to a file).
 The goals are for a 2-core AVX2 CPU: on another CPU ``met`` says how that machine compares.
+
+Kernel limits (``ATEN_CPU_CAPABILITY``, ``ONEDNN_MAX_CPU_ISA``, ``MKL_ENABLE_INSTRUCTIONS``) make torch,
+oneDNN and MKL compute as an AVX2 CPU does, but not onnxruntime: its MLAS kernels choose their instruction
+set from the CPU itself. Under such limits every goal read off a configuration that runs an onnxruntime
+graph (an exported slot or head, an int8 slot, the int8 extraction) says ``kernels: "onnxruntime
+unlimited"``, and each stream goal also gives the best configuration that runs in torch alone
+(``torch_only``), the number that the limits do make an AVX2 CPU's.
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ __all__ = [
     "extraction_fractions",
     "goals_record",
     "precision_class",
+    "uses_onnxruntime",
 ]
 
 #: the precision classes of a stream configuration, in the order tables show them
@@ -65,9 +73,9 @@ def best_by_precision(stream: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
 
 def extraction_fractions(result: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     """VGG16's extraction rate over the matmul rate of its precision: fp32 (``vgg16`` over the fp32 matmul),
-    bf16 where it ran (over the bf16 matmul) and int8 (``int8.vgg16``'s int8 graph, largest batch timed,
-    VGG16's multiply-add count ÷ its time, over the int8 GEMM rate; its leading convolutions kept in
-    float, if any, count as int8 work). ``{precision: {gflops, peak_gflops, fraction, ms_per_frame}}``."""
+    bf16 where it ran (over the bf16 matmul) and int8 (``int8.vgg16``'s int8 graph at the batch of those
+    timed with the fewest ms per frame, as an extraction would choose it, VGG16's multiply-add count ÷ its
+    time, over the int8 GEMM rate; its leading convolutions kept in float, if any, count as int8 work). ``{precision: {gflops, peak_gflops, fraction, ms_per_frame}}``."""
     vgg, rates = result["vgg16"], result["matmul"]
     out: dict[str, dict[str, Any]] = {
         "fp32": _fraction(vgg["fp32_gflops"], rates["fp32_gflops"], vgg["fp32_ms_per_frame"], vgg["batch"])
@@ -76,8 +84,9 @@ def extraction_fractions(result: Mapping[str, Any]) -> dict[str, dict[str, Any]]
         out["bf16"] = _fraction(vgg["gflops"], rates["bf16_gflops"], vgg["ms_per_frame"], vgg["batch"])
     int8 = (result.get("int8") or {}).get("vgg16")
     if int8 and "int8_gops" in rates:
-        batch = str(max(int(b) for b in int8["ms_per_frame"]["onnx_int8"]))
-        ms = float(int8["ms_per_frame"]["onnx_int8"][batch])
+        timed = {str(b): float(ms) for b, ms in int8["ms_per_frame"]["onnx_int8"].items()}
+        batch = min(timed, key=lambda b: (timed[b], -int(b)))
+        ms = timed[batch]
         gops = float(vgg["gflop_per_frame"]) / (ms * 1e-3)
         out["int8"] = _fraction(gops, rates["int8_gops"], ms, int(batch))
     return out
@@ -97,6 +106,25 @@ def _entry(value: float | None, goal: float, source: str) -> dict[str, Any]:
     return {"value": value, "goal": goal, "met": bool(finite and value >= goal), "from": source}
 
 
+def uses_onnxruntime(run: Mapping[str, Any]) -> bool:
+    """Whether a stream configuration runs any onnxruntime graph (an exported slot or head, an int8 slot)."""
+    return bool(run.get("onnx_slots")) or "int8" in set((run.get("precision") or {}).values())
+
+
+def _kernels(limited: bool, onnxruntime: bool) -> str:
+    """What computed a goal's number: this CPU's full ISA, the limited kernels, or onnxruntime unlimited."""
+    if not limited:
+        return "this CPU's own"
+    return "onnxruntime unlimited" if onnxruntime else "limited"
+
+
+def _torch_only(stream: Mapping[str, Any], kind: str) -> dict[str, Any] | None:
+    """The best configuration of precision class ``kind`` that runs no onnxruntime graph."""
+    runs = {k: r for k, r in stream["configs"].items() if not uses_onnxruntime(r)}
+    best = best_by_precision({"configs": runs}).get(kind)
+    return {"value": best["fps_p50"], "label": best["label"]} if best else None
+
+
 def goals_record(result: Mapping[str, Any]) -> dict[str, Any]:
     """``goals_avx2``: each of :data:`GOALS_AVX2` as ``{value, goal, met, from}`` (``from``: where in the
     result the value is), the int8 image slots' accuracy cost, and the machine they were measured on."""
@@ -107,15 +135,27 @@ def goals_record(result: Mapping[str, Any]) -> dict[str, Any]:
         "machine_is_avx2_only": avx2_only(machine),
         "note": "goals for a 2-core AVX2 CPU, ≥ each goal; on another CPU, met says how it compares",
     }
+    limited = bool(machine.get("kernel_limits"))
+    if limited:
+        out["onnxruntime_limited"] = False
+        out["note"] += (
+            "; the kernel limits bind torch, oneDNN and MKL, not onnxruntime (MLAS picks its instruction set "
+            "from the CPU): numbers with kernels 'onnxruntime unlimited' are not an AVX2 CPU's"
+        )
     for key, (what, kind, goal) in GOALS_AVX2.items():
         if what == "extraction":
             got = fractions.get(kind)
             source = "vgg16 ÷ matmul.fp32_gflops" if kind == "fp32" else "int8.vgg16 ÷ matmul.int8_gops"
-            out[key] = _entry(got["fraction"] if got else None, goal, source)
+            out[key] = {**_entry(got["fraction"] if got else None, goal, source)}
+            out[key]["kernels"] = _kernels(limited, kind == "int8")
             continue
-        best = best_by_precision(result["streams"][what]).get(kind)
+        stream = result["streams"][what]
+        best = best_by_precision(stream).get(kind)
         source = f"streams.{what}.configs[{best['label']!r}].fps_p50" if best else f"no {kind} stream"
         out[key] = _entry(best["fps_p50"] if best else None, goal, source)
+        if best:
+            out[key]["kernels"] = _kernels(limited, uses_onnxruntime(stream["configs"][best["label"]]))
+            out[key]["torch_only"] = _torch_only(stream, kind)
     for name, section in (result.get("int8") or {}).items():
         if isinstance(section, Mapping) and "relative_difference_vs_torch_fp32" in section:
             out[f"{name}_int8_relative_feature_difference"] = {

@@ -246,6 +246,7 @@ STREAM_CONFIGS: dict[str, list[tuple[str, dict[str, str], bool, tuple[str, ...]]
             False,
             ("head",),
         ),
+        ("onnxruntime int8 lite0 + fp32 PointNet + head", {"rgb": "int8"}, False, ("points", "head")),
     ],
     "rpctcn_vgg16": [
         ("torch VGG16 fp32", {}, True, ()),
@@ -303,6 +304,13 @@ PIPELINE_CONFIGS: dict[str, list[tuple[str, str, int | None, dict[str, Any]]]] =
             "onnxruntime int8 lite0 + fp32 head, torch PointNet {auto}",
             1,
             {"early_slots": ["points"], "early_thread": True, "prepare_threads": 1, "model_threads": 1},
+        ),
+        (
+            "pipelined: decode, points, onnxruntime PointNet fp32 (1 thread) → onnxruntime int8 lite0 + head "
+            "(1 thread)",
+            "onnxruntime int8 lite0 + fp32 PointNet + head",
+            1,
+            {"early_slots": ["points"], "prepare_threads": 1, "model_threads": 1},
         ),
     ],
     "rpctcn_vgg16": [

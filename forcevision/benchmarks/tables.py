@@ -167,23 +167,36 @@ def _value(value: Any, key: str) -> str:
 
 def goals_table(goals: Mapping[str, Any]) -> str:
     """``goals_avx2`` of a result: each goal's stable name (its key in ``bench.json``), the value, the goal
-    and whether it is met, then the int8 accuracy costs (stated, no goal); headed by the machine."""
+    and whether it is met, what computed it (``kernels``) and the best torch-only stream beside it, then
+    the int8 accuracy costs (stated, no goal); headed by the machine."""
     lines = [
         f"Issue 29's goals for a 2-core AVX2 CPU (`goals_avx2` in bench.json), measured on {goals['machine']}"
         f"{'' if goals.get('machine_is_avx2_only') else ' (not AVX2-only: met says how this CPU compares)'}:",
         "",
-        "| goal (`goals_avx2.<key>`) | value | goal | met | from |",
-        "| --- | --- | --- | --- | --- |",
+    ]
+    if goals.get("onnxruntime_limited") is False:
+        lines += [
+            "The kernel limits bind torch, oneDNN and MKL but not onnxruntime, whose MLAS kernels pick their "
+            "instruction set from the CPU: a row whose kernels are *onnxruntime unlimited* is this CPU's "
+            "onnxruntime, not an AVX2 CPU's; *torch only* is the best stream without onnxruntime.",
+            "",
+        ]
+    lines += [
+        "| goal (`goals_avx2.<key>`) | value | goal | met | kernels | torch only | from |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for key, entry in goals.items():
         if not isinstance(entry, Mapping):
             continue
         goal = entry.get("goal")
         met = entry.get("met")
+        alone = entry.get("torch_only")
+        torch_only = "—" if not alone else f"{_value(alone['value'], key)} ({alone['label']})"
         lines.append(
             f"| `{key}` | {_value(entry.get('value'), key)} | "
             f"{'stated' if goal is None else ('≥ ' + _value(goal, key))} | "
-            f"{'—' if met is None else ('met' if met else 'not met')} | {entry.get('from', '')} |"
+            f"{'—' if met is None else ('met' if met else 'not met')} | {entry.get('kernels', '—')} | "
+            f"{torch_only} | {entry.get('from', '')} |"
         )
     return "\n".join(lines)
 

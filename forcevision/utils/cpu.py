@@ -156,7 +156,12 @@ def machine_line(record: Mapping[str, Any] | None = None) -> str:
     if "native_bf16" in r:
         bf16 = f", bf16 {'native' if r['native_bf16'] else 'emulated'} (auto → {r.get('precision_auto')})"
     limits = r.get("kernel_limits") or {}
-    limited = f", kernels limited by {' '.join(f'{k}={v}' for k, v in limits.items())}" if limits else ""
+    limited = (
+        f", torch/oneDNN/MKL kernels limited by {' '.join(f'{k}={v}' for k, v in limits.items())} "
+        "(onnxruntime not: it reads the CPU's flags)"
+        if limits
+        else ""
+    )
     return (
         f"machine: {machine_kind(r)}{bf16}{limited}, {r['cpus']} CPUs, {r['threads']} torch threads, "
         f"torch {r['torch']}, {r['platform']}{gpu}"

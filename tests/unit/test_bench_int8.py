@@ -57,6 +57,33 @@ def test_an_int8_image_slot_streams_forces_close_to_the_fp32_stream(tmp_path):
     assert diff <= 0.1, diff
 
 
+#: TINY_RGB with a small PointNet beside the image slot (as the lite stream's composition)
+TINY_RGB_POINTS = {
+    **TINY_RGB,
+    "encoders": {**TINY_RGB["encoders"], "points": {"name": "pointnet", "out_dim": 16, "transforms": False}},
+}
+
+
+def test_an_int8_image_slot_streams_beside_pointnet_and_the_head_in_onnxruntime(tmp_path):
+    """The lite stream's fastest int8 configuration: the image slot int8, PointNet and the head as fp32
+    onnxruntime graphs of the same weights; its forces near the all-torch fp32 stream's."""
+    frames, rec = sample_frames(None, 12)
+    common = {"warmup": 2, "int8_calibration": 4, "int8_cache_dir": tmp_path}
+    fp32 = stream.stream_rate(TINY_RGB_POINTS, frames, rec, "32", **common)
+    got = stream.stream_rate(
+        TINY_RGB_POINTS, frames, rec, {"rgb": "int8"}, onnx_slots=("points", "head"), **common
+    )
+    assert got["precision"] == {"rgb": "int8", "points": "32"} and got["onnx_slots"] == ["points", "head"]
+    assert len(got["forces"]) == len(fp32["forces"]) > 0 and np.isfinite(got["forces"]).all()
+    assert stream.difference_to(fp32, got)["max_abs_diff"] <= 0.1
+    kept, _ = stream.resolved_configs("lite_pointnet_causal")
+    assert kept["onnxruntime int8 lite0 + fp32 PointNet + head"] == (
+        {"rgb": "int8"},
+        False,
+        ("points", "head"),
+    )
+
+
 def test_a_configurations_precision_class_and_the_best_of_each():
     assert goals.precision_class({"rgb": "int8", "points": "bf16"}) == "int8"
     assert goals.precision_class({"rgb": "32", "points": "bf16"}) == "bf16"
@@ -167,15 +194,39 @@ def test_goals_say_met_or_not_beside_each_value():
     )
     assert record["machine_is_avx2_only"]
     assert record["lite_stream_fp32_fps"] == {
-        "value": 31.0, "goal": 30.0, "met": True, "from": "streams.lite_pointnet_causal.configs['fp32'].fps_p50"
+        "value": 31.0, "goal": 30.0, "met": True, "from": "streams.lite_pointnet_causal.configs['fp32'].fps_p50",
+        "kernels": "this CPU's own", "torch_only": {"value": 31.0, "label": "fp32"},
     }  # fmt: skip
     assert not record["lite_stream_int8_fps"]["met"] and not record["vgg16_stream_fp32_fps"]["met"]
     assert record["vgg16_stream_int8_fps"]["met"]
     assert record["vgg16_extract_fraction_fp32_peak"]["value"] == pytest.approx(0.5)
-    # 15.5 GOP per frame in 77.5 ms (batch 8, the largest timed) = 200 GOP/s, over 400 GOP/s
+    # 15.5 GOP per frame in 77.5 ms (batch 8, the fastest per frame) = 200 GOP/s, over 400 GOP/s
     assert record["vgg16_extract_int8_fraction_int8_peak"]["value"] == pytest.approx(0.5)
+    # the batch an extraction would choose: the fewest ms per frame (a noisy batch 8 does not decide)
+    faster_alone = {"int8": {"vgg16": {"ms_per_frame": {"onnx_int8": {"1": 62.0, "8": 77.5}}}}}
+    fractions = goals.extraction_fractions({**_FAKE, **faster_alone})
+    assert fractions["int8"]["batch"] == 1 and fractions["int8"]["fraction"] == pytest.approx(0.625)
     missing = goals.goals_record(_FAKE)["vgg16_extract_int8_fraction_int8_peak"]
     assert missing["value"] is None and missing["met"] is False
+
+
+def test_under_kernel_limits_an_onnxruntime_number_is_flagged_and_torch_alone_given_beside_it():
+    """ATEN/oneDNN/MKL limits do not bind onnxruntime (MLAS reads the CPU's flags itself): a goal met by an
+    onnxruntime configuration says so, and the best torch-only stream stands beside it."""
+    limited = {**_FAKE, "machine": {**_FAKE["machine"], "kernel_limits": {"ONEDNN_MAX_CPU_ISA": "AVX2"}}}
+    lite = _stream(31.0, 40.0)
+    lite["configs"]["onnxruntime fp32"] = {**lite["configs"]["fp32"], "fps_p50": 50.0, "onnx_slots": ["rgb"]}
+    limited["streams"] = {**limited["streams"], "lite_pointnet_causal": lite}
+    record = goals.goals_record(limited)
+    assert record["onnxruntime_limited"] is False and "not onnxruntime" in record["note"]
+    fp32 = record["lite_stream_fp32_fps"]
+    assert fp32["value"] == 50.0 and fp32["kernels"] == "onnxruntime unlimited"
+    assert fp32["torch_only"] == {"value": 31.0, "label": "fp32"}
+    assert record["lite_stream_int8_fps"]["kernels"] == "onnxruntime unlimited"  # int8 runs in onnxruntime
+    assert record["lite_stream_int8_fps"]["torch_only"] is None
+    assert record["vgg16_stream_fp32_fps"]["kernels"] == "limited"
+    text = tables.goals_table(record)
+    assert "*onnxruntime unlimited*" in text and "| 31.0 fps (fp32) |" in text
 
 
 def test_vgg16_extraction_runs_int8_and_reads_it_against_the_int8_gemm_rate(tmp_path, monkeypatch):

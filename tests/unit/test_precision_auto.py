@@ -206,4 +206,6 @@ def test_a_record_made_under_kernel_limits_says_so(monkeypatch):
     monkeypatch.setenv("MKL_ENABLE_INSTRUCTIONS", "AVX2")
     record = machine_record()
     assert record["kernel_limits"] == {"ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2"}
-    assert "kernels limited by ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2" in machine_line(record)
+    line = machine_line(record)
+    assert "kernels limited by ONEDNN_MAX_CPU_ISA=AVX2 MKL_ENABLE_INSTRUCTIONS=AVX2" in line
+    assert "(onnxruntime not: it reads the CPU's flags)" in line  # MLAS ignores these limits
