@@ -14,6 +14,8 @@ split:
   seed: 0
   gap: null          # targets dropped between blocks; null → max(window - 1, 2 * data.margin)
   held_out: null     # blocked: whole recordings added to test, N (the last N) or names; null → none
+  train_presses: null  # blocked: keep only each training block's last N presses (a learning curve); null → all
+  press_contact: 3.0   # N: |F| above which a frame is in a press (train_presses)
   # a share of the end of every val block (per recording) held out as the calib split, which no checkpoint
   # selection or early stopping sees, for intervals.calibrate_on=calib (e.g. 0.5); 0 → none
   calibration: 0.0

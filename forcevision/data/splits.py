@@ -20,6 +20,8 @@ CALIBRATION_SPLIT = "calib"
 METHODS = ("blocked", "random", "by_recording", "by_meta")
 BLOCKED_FRACTIONS = (0.7, 0.1, 0.2)
 RANDOM_FRACTIONS = (0.8, 0.05, 0.15)
+#: N: a frame is in a press where the force's magnitude exceeds this (data.split.press_contact)
+PRESS_CONTACT = 3.0
 
 
 def _check_fractions(fractions: Sequence[float]) -> np.ndarray:
@@ -85,6 +87,48 @@ def blocked_split(
         pos += size
     _check_nonempty(out, f, "blocked", name, len(t), fractions, f", gap {gap}")
     return out
+
+
+def press_spans(magnitude: np.ndarray, contact: float = PRESS_CONTACT) -> list[tuple[int, int]]:
+    """(first, last) position of every contiguous stretch of ``magnitude`` above ``contact``."""
+    inside = np.asarray(magnitude) > float(contact)
+    edges = np.flatnonzero(np.diff(np.r_[0, inside.astype(np.int8), 0]))
+    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def keep_last_presses(
+    targets: np.ndarray, force: np.ndarray, n: int, contact: float = PRESS_CONTACT, name: str = "?"
+) -> np.ndarray:
+    """The training targets from just after the press before the last ``n`` on: a training block of ``n``
+    presses (and the rest frames among them), the ones nearest to val and test, for a learning curve
+    (data.split.train_presses). Val, test and the gaps stay as they were. ``force`` is the recording's
+    [T, 3] (or [T]) force; a press is a stretch of consecutive targets whose |F| exceeds ``contact`` N, and
+    one the block's end cuts short is not counted (its frames, after the last counted press, are kept).
+    Fewer than ``n`` presses is a ValueError naming the recording."""
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise ValueError(f"data.split.train_presses: expected a number of presses >= 1, got {n!r}")
+    t = np.sort(np.asarray(targets, dtype=np.int64))
+    f = np.asarray(force, dtype=np.float64)[t]
+    magnitude = np.linalg.norm(f, axis=1) if f.ndim == 2 else np.abs(f)
+    runs = _consecutive_press_runs(t, magnitude, contact)
+    if runs and runs[-1][1] == len(t) - 1:  # cut short by the block's end: kept, but not a press to count
+        runs = runs[:-1]
+    if len(runs) < n:
+        raise ValueError(
+            f"data.split.train_presses={int(n)}: recording '{name}' has {len(runs)} press(es) with |F| > "
+            f"{contact:g} N completed in its training block; lower it (or data.split.press_contact)"
+        )
+    cut = runs[-int(n) - 1][1] + 1 if len(runs) > n else 0
+    return t[cut:]
+
+
+def _consecutive_press_runs(t: np.ndarray, magnitude: np.ndarray, contact: float) -> list[tuple[int, int]]:
+    """:func:`press_spans` over the positions of ``t``, a press also ending where the frames jump."""
+    runs = []
+    breaks = np.flatnonzero(np.diff(t) != 1) + 1
+    for lo, hi in zip(np.r_[0, breaks], np.r_[breaks, len(t)], strict=True):
+        runs += [(lo + a, lo + b) for a, b in press_spans(magnitude[lo:hi], contact)]
+    return runs
 
 
 def random_split(
@@ -284,6 +328,8 @@ def split_recordings(
     val_values: Any = None,
     calibration: float = 0.0,
     held_out: Any = None,
+    train_presses: int | None = None,
+    press_contact: float = PRESS_CONTACT,
 ) -> dict[str, list[tuple[int, np.ndarray]]]:
     """Split the recordings' window targets; returns per split (train, val, calib, test) a list of
     (recording index, targets).
@@ -303,6 +349,9 @@ def split_recordings(
     For the last two, without named val recordings val is the last block of every training recording
     (share fractions[1] / (fractions[0] + fractions[1]), after ``gap``), so early stopping never sees a
     test recording. Unknown names or values, and a train or test set left empty, raise ValueError.
+
+    ``train_presses`` (blocked only): each recording's training block keeps only its last N presses
+    (:func:`keep_last_presses`, |F| > ``press_contact`` N), for a learning curve over the amount of data.
 
     ``calibration`` > 0 then moves that share of the end of every val part into the ``calib`` split
     (:func:`hold_out_calibration`): frames for calibrating prediction intervals that no checkpoint
@@ -324,6 +373,8 @@ def split_recordings(
     targets = [spec.targets(len(rec), margin) for rec in recordings]
     if held_out is not None and method != "blocked":
         raise ValueError(f"data.split.held_out is only used by method 'blocked', not {method!r}")
+    if train_presses is not None and method != "blocked":
+        raise ValueError(f"data.split.train_presses is only used by method 'blocked', not {method!r}")
     whole = held_out_recordings(recordings, held_out)
     if method in ("blocked", "random"):
         for i, rec in enumerate(recordings):
@@ -333,6 +384,10 @@ def split_recordings(
                 continue
             if method == "blocked":
                 parts = blocked_split(targets[i], fractions or BLOCKED_FRACTIONS, gap=g, name=rec.name)
+                if train_presses is not None and len(parts["train"]):
+                    parts["train"] = keep_last_presses(
+                        parts["train"], rec.force, train_presses, press_contact, rec.name
+                    )
             else:
                 parts = random_split(
                     targets[i], fractions or RANDOM_FRACTIONS, seed=seed * 100003 + i, name=rec.name

@@ -19,7 +19,7 @@ from forcevision.data.loading import load_recordings, synthetic_held_out
 from forcevision.data.numerics import apply_policy, check_on_nan, feature_faults, recording_faults
 from forcevision.data.quality import handle_depth_glitches
 from forcevision.data.recording import Recording
-from forcevision.data.splits import CALIBRATION_SPLIT, split_recordings
+from forcevision.data.splits import CALIBRATION_SPLIT, PRESS_CONTACT, split_recordings
 from forcevision.data.windows import WindowSpec
 from forcevision.lit.sampling import EpochShuffle, loader_generator
 
@@ -29,7 +29,17 @@ DEPTH_KEYS = frozenset({"depth", "deformation", "indentation", "points"})
 #: data.split keys of the by_recording / by_meta methods, passed on to split_recordings as they are
 HELD_OUT_KEYS = ("test", "val", "leave_out", "key", "test_values", "val_values")
 #: keys of the data.split config node: five common to all methods, then the held-out-recording options
-SPLIT_KEYS = ("method", "fractions", "seed", "gap", "calibration", "held_out", *HELD_OUT_KEYS)
+SPLIT_KEYS = (
+    "method",
+    "fractions",
+    "seed",
+    "gap",
+    "calibration",
+    "held_out",
+    "train_presses",
+    "press_contact",
+    *HELD_OUT_KEYS,
+)
 
 
 class ForceDataModule(L.LightningDataModule):
@@ -151,6 +161,10 @@ class ForceDataModule(L.LightningDataModule):
             gap=None if gap is None else int(gap),
             calibration=float(split.get("calibration") or 0.0),
             held_out=split["held_out"] if split.get("held_out") is not None else synthetic_held_out(self.cfg),
+            train_presses=split.get("train_presses"),
+            press_contact=PRESS_CONTACT
+            if split.get("press_contact") is None
+            else float(split["press_contact"]),
             **{k: split.get(k) for k in HELD_OUT_KEYS},
         )
         self._drop_nonfinite_inputs()
