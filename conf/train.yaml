@@ -48,6 +48,13 @@ optimized_metric: val/mae
 # as an uninterrupted one would). Re-running in the same run dir (hydra.run.dir=<dir>) resumes from it.
 ckpt_path: null      # resume from a checkpoint: a file, or `last` (this run dir's checkpoints/last.ckpt)
 resume: auto         # auto: resume from the run dir's last.ckpt when an interrupted run left one; never: afresh
+# start from another run's weights (sim-to-real: pretrain on the synthetic benchmark, fine-tune on a recording):
+# init_parts of that checkpoint (matched by slot and registry name, shapes checked) replace the random ones
+# before any feature is extracted; init_freeze of them stay as loaded. Standardisers and target scaling are
+# the new data's. forcevision/runner/init_from.py
+init_from: null      # a .ckpt of the same composition (checkpoints/best.ckpt of a run); null → random/pretrained
+init_parts: [encoders, fusion, temporal]
+init_freeze: []      # e.g. [encoders] or [encoders, fusion]: trained no further
 
 plugins:
   dirs: []           # extra plugin folders (the cwd's plugins/ and $FORCEVISION_PLUGIN_PATH are always searched)

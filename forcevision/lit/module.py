@@ -45,6 +45,7 @@ PROVENANCE_DEFAULTS: dict[str, Any] = {
     "plugins": {},
     "pretrained": {},
     "extract_precision": "32",
+    "init_from": None,  # the checkpoint the run started from and what was loaded (forcevision.runner.init_from)
 }
 PROVENANCE_KEYS = tuple(PROVENANCE_DEFAULTS)
 

@@ -29,6 +29,7 @@ from forcevision.models.weights import set_frozen
 from forcevision.registry import discovery
 from forcevision.runner.composition import check_composition
 from forcevision.runner.finetune import finetune_encoders, per_frame_targets
+from forcevision.runner.init_from import PARTS, load_initial_weights
 from forcevision.utils.safety import UnsafeConfigError
 
 __all__ = [
@@ -202,6 +203,14 @@ def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
     extract_precision(cfg.extract)  # a bad extract.precision fails here too, naming the key
     model_cfg = to_container(cfg.model)
     estimator = ForceEstimator(**model_cfg, seed=estimator_seed(cfg))
+    initial = None
+    if cfg.get("init_from"):
+        initial = load_initial_weights(
+            estimator,
+            str(cfg.init_from),
+            list(cfg.get("init_parts") or PARTS),
+            list(cfg.get("init_freeze") or ()),
+        )
     data_cfg = to_container(cfg.data)
     data_cfg["points"] = {**(data_cfg.get("points") or {}), "displacement": estimator.points_displacement}
     quick = quick_check_targets(cfg.trainer.get("fast_dev_run"), int(data_cfg.get("batch_size", 32)))
@@ -262,6 +271,7 @@ def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
             "plugins": discovery.loaded_plugins(),
             "pretrained": {slot: bool(enc.pretrained_loaded) for slot, enc in estimator.encoders.items()},
             "extract_precision": extract_precision(cfg.extract),  # auto resolved
+            "init_from": initial,
         },
         estimator=estimator,
         on_nan=str(cfg.get("on_nan", "stop")),

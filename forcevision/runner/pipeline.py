@@ -118,6 +118,8 @@ def _run(cfg: DictConfig) -> dict[str, Any]:
         dm, parts.targets.max_abs_force, parts.targets.bin_width, angle_above_n=angle_above_n
     )
     metrics["pretrained"] = dict(module.provenance["pretrained"])
+    if module.provenance.get("init_from"):
+        metrics["init_from"] = module.provenance["init_from"]
     if parts.finetune:
         metrics["finetune"] = parts.finetune
     metrics["max_abs_force"] = parts.targets.max_abs_force
