@@ -10,7 +10,10 @@ Issue 28, step 2. One composition, three arms, the same seeds, the recording's b
   trainable; standardisers and target scaling from the recording's training frames);
 - ``scratch``: trained on the recording from the usual initialisation.
 
-    python scripts/sim_to_real.py --out DIR [--seeds 0 1 2 3 4 5] [--root ../shared/data/gao2018-liver-1-1]
+    python scripts/sim_to_real.py --out DIR [--seeds 0 1 2 3 4 5] [--root ../shared/data/gao2018-liver-1-1] \
+        [--pretrain data.synthetic.force_scale=0.35 ...]
+
+``--pretrain`` overrides go to the pretraining runs only (e.g. a synthetic force range like the recording's).
 
 Prints each arm's test MAE per seed, mean ± std, the median baseline and Pearson r as a markdown table and
 JSON; every run's folder stays under DIR (``pre/``, ``pretrained/``, ``finetuned/``, ``scratch/``).
@@ -41,14 +44,17 @@ def _metrics(run: Path) -> dict[str, Any]:
     return json.loads((run / "metrics.json").read_text())
 
 
-def arms(out: Path, seeds: list[int], root: str) -> dict[str, list[dict[str, Any]]]:
-    """Run (or reuse, where a run's metrics.json exists) every arm for every seed; their test metrics."""
+def arms(
+    out: Path, seeds: list[int], root: str, pretrain: list[str] | None = None
+) -> dict[str, list[dict[str, Any]]]:
+    """Run (or reuse, where a run's metrics.json exists) every arm for every seed; their test metrics.
+    ``pretrain``: extra overrides of the pretraining runs."""
     real = ["data=gao2018", f"data.root={root}"]
     result: dict[str, list[dict[str, Any]]] = {"pretrained": [], "fine-tuned": [], "scratch": []}
     for seed in seeds:
         pre = out / "pre" / str(seed)
         if not (pre / "metrics.json").is_file():
-            _run([*MODEL, f"seed={seed}", f"hydra.run.dir={pre}"])
+            _run([*MODEL, *(pretrain or []), f"seed={seed}", f"hydra.run.dir={pre}"])
         ckpt = pre / "checkpoints" / "best.ckpt"
         runs = {
             "pretrained": (["eval", f"ckpt_path={ckpt}", *real], out / "pretrained" / str(seed)),
@@ -101,8 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
     parser.add_argument("--root", default=str(ROOT.parent / "shared" / "data" / "gao2018-liver-1-1"))
+    parser.add_argument("--pretrain", nargs="*", default=[], help="overrides of the pretraining runs only")
     args = parser.parse_args(argv)
-    result = arms(args.out.resolve(), args.seeds, args.root)
+    result = arms(args.out.resolve(), args.seeds, args.root, args.pretrain)
     print(table(result))
     print(json.dumps(result, indent=2))
     return 0
