@@ -278,6 +278,11 @@ def assemble(cfg: DictConfig, shard: Shard | None = None) -> RunParts:
         member_bootstrap=cfg.get("member_bootstrap"),
         bootstrap_seed=int(cfg.seed),
     )
+    if initial and initial["frozen"] and not any(p.requires_grad for p in module.parameters()):
+        raise ValueError(
+            f"init_freeze: {initial['frozen']} leaves nothing of this composition to train "
+            f"(train_mode={cfg.train_mode}); freeze fewer parts"
+        )
     # training randomness (shuffles, dropout) starts from the seed whatever assembly drew: a cold feature
     # cache (extraction DataLoaders draw seeds) and a warm one then train the same model
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)

@@ -12,7 +12,7 @@ from forcevision.runner.assemble import assemble
 from forcevision.runner.init_from import load_initial_weights
 from tests.conftest import compose_train
 
-#: a small trainable composition: the robot state through an MLP encoder → concat → TCN, two members
+#: a small trainable composition: the robot state → attention fusion → TCN, two members
 BASE = [
     "model=state_tcn",
     "debug=fast",
@@ -20,6 +20,7 @@ BASE = [
     "trainer.max_epochs=2",
     "data.synthetic.frames=160",
     "model.members=2",
+    "model/fusion=attention",  # a fusion with weights of its own: trainable while the head is frozen
 ]
 
 
@@ -54,6 +55,11 @@ def test_a_run_starts_from_the_checkpoints_parts_and_freezes_what_it_is_told(pre
     head = list(estimator.temporal.parameters()) + list(estimator.more_members.parameters())
     assert head and not any(p.requires_grad for p in estimator.temporal.parameters())
     assert not any(p.requires_grad for n, p in estimator.more_members.named_parameters() if ".temporal." in n)
+    fusion = list(estimator.fusion.parameters())
+    assert fusion and all(p.requires_grad for p in fusion)  # not loaded, not frozen: this run's to train
+    assert not any(
+        torch.equal(v, reference[f"estimator.{k}"]) for k, v in _weights(estimator, "fusion.").items()
+    )
     assert module.provenance["init_from"]["parts"] == ["encoders", "temporal"]
     assert module.provenance["init_from"]["tensors"]["temporal"] > 0
 
@@ -82,6 +88,17 @@ def test_another_composition_or_a_bad_part_is_refused_before_training(pretrained
         load_initial_weights(same, pretrained, ["head"])
     with pytest.raises(ValueError, match="init_freeze: 'fusion' is not in init_parts"):
         load_initial_weights(same, pretrained, ["encoders"], ["fusion"])
+    everything = compose_train(
+        [
+            *BASE,
+            f"init_from={pretrained}",
+            "init_freeze=[encoders,fusion,temporal]",
+            f"paths.cache_dir={tmp_path / 'c4'}",
+        ],
+        tmp_path / "r4",
+    )
+    with pytest.raises(ValueError, match="init_freeze: .* leaves nothing of this composition to train"):
+        assemble(everything)
     with pytest.raises(FileNotFoundError, match="init_from: .* is not a file"):
         load_initial_weights(same, tmp_path / "missing.ckpt")
     wider = assemble(
