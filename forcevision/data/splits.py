@@ -105,7 +105,11 @@ def keep_last_presses(
     [T, 3] (or [T]) force; a press is a stretch of consecutive targets whose |F| exceeds ``contact`` N, and
     one the block's end cuts short is not counted (its frames, after the last counted press, are kept).
     Fewer than ``n`` presses is a ValueError naming the recording."""
-    if isinstance(n, bool) or int(n) != n or n < 1:
+    try:
+        whole_number = not isinstance(n, bool) and int(n) == n and n >= 1
+    except (TypeError, ValueError):
+        whole_number = False
+    if not whole_number:
         raise ValueError(f"data.split.train_presses: expected a number of presses >= 1, got {n!r}")
     t = np.sort(np.asarray(targets, dtype=np.int64))
     f = np.asarray(force, dtype=np.float64)[t]

@@ -36,8 +36,9 @@ def test_the_last_n_presses_are_kept_with_the_rest_frames_between_them():
     assert cut_short[0] == 40 and cut_short[-1] == 75
     with pytest.raises(ValueError, match="has 3 press"):
         keep_last_presses(np.arange(5, 76), force, 4, 3.0, "rec")
-    with pytest.raises(ValueError, match="expected a number of presses >= 1"):
-        keep_last_presses(targets, force, 0)
+    for bad in (0, 1.5, "two", True):
+        with pytest.raises(ValueError, match="expected a number of presses >= 1"):
+            keep_last_presses(targets, force, bad)
 
 
 def test_a_gap_in_the_targets_ends_a_press():
