@@ -163,3 +163,23 @@ def test_pointnet_with_displacement_reads_four_channels_and_the_data_follow(comp
     assert set(dm.rest_sources.values()) == {"train"}
     batch = dm.dataset("train")[0]
     assert batch["features"]["points"].shape[-1] == module.estimator.out_dims["points"]
+
+
+def test_an_rgb_only_recording_gets_its_rest_image_and_an_empty_rest_depth():
+    """video_csv stores hold no depth (frames of size 0): an rgb_change model fits the rest image, and the
+    rest depth stays empty instead of failing (found by tests/slow/test_layout_round_trip.py)."""
+    n = 12
+    rgb = np.full((n, 4, 4, 3), 100, np.uint8)
+    rgb[8:] = 200  # a press changes the last frames
+    rec = Recording(
+        name="rgb-only",
+        t=np.arange(n, dtype=np.int64),
+        rgb=rgb,
+        depth=np.zeros((n, 0, 0), np.uint16),
+        force=np.zeros((n, 3)),
+        intrinsics=Intrinsics(1.0, 1.0, 0.0, 0.0),
+    )
+    sources = fit_rest_depths([rec], {0: np.arange(8)}, images=True)
+    assert sources == {"rgb-only": "train"}
+    assert rec.rest_depth.shape == (0, 0) and rec.rest_depth.dtype == np.uint16
+    assert (rec.rest_rgb == 100).all()  # the median of the training frames only
