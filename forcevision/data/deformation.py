@@ -101,8 +101,8 @@ def fit_rest_depths(
     its ``frames`` (the training frames).
 
     A recording without frames there (held out whole, or evaluated from a checkpoint) uses all of its own
-    frames: still no label is read. An RGB-only recording (depth frames of size 0) gets an empty rest depth
-    and its rest image. Returns the source per recording name (``train`` or ``all``), for
+    frames: still no label is read. An RGB-only recording (depth frames of size 0) gets no rest depth
+    (None), only its rest image. Returns the source per recording name (``train`` or ``all``), for
     metrics.json.
     """
     sources = {}
@@ -110,11 +110,9 @@ def fit_rest_depths(
         own = frames.get(i)
         has_train = own is not None and len(own) > 0
         depth = np.asarray(rec.depth)
-        # an RGB-only recording (video_csv): no rest depth to fit
-        if depth.ndim == 3 and 0 in depth.shape[1:]:
-            rec.rest_depth = np.zeros(depth.shape[1:], depth.dtype)
-        else:
-            rec.rest_depth = estimate_rest_depth(depth, own if has_train else None)
+        # an RGB-only recording (video_csv): no depth, so no rest depth to fit
+        no_depth = depth.ndim == 3 and 0 in depth.shape[1:]
+        rec.rest_depth = None if no_depth else estimate_rest_depth(depth, own if has_train else None)
         if images:
             rec.rest_rgb = estimate_rest_image(rec.rgb, own if has_train else None)
         sources[rec.name] = "train" if has_train else "all"
@@ -132,7 +130,7 @@ def rest_fingerprint(recording: Recording) -> str:
         return ""
     h = hashlib.blake2b(digest_size=6)
     for a in arrays:
-        h.update(memoryview(np.ascontiguousarray(a)).cast("B"))
+        h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()
 
 

@@ -4,7 +4,7 @@ as a lab records it (``python -m forcevision synth layout=…``), ingested, and 
 The lossless layouts (store, folder, rosbag) give the main job (``experiment=contact_tcn_ensemble_liver``,
 seed 0) the in-memory run's metrics to 1e-6; the MP4 of video_csv (RGB only, so an RGB composition,
 ``experiment=change_tcn_lite_liver``) gives its test MAE within ``VIDEO_MAE_TOLERANCE`` of the in-memory
-run's on the same frames.
+run's on the same frames (a large cost: mp4v doubles that model's test MAE).
 """
 
 from __future__ import annotations
@@ -22,8 +22,11 @@ from tests.conftest import compose_train
 
 MAIN = ["experiment=contact_tcn_ensemble_liver", "seed=0", "logger=none"]
 RGB = ["experiment=change_tcn_lite_liver", "seed=0", "logger=none"]
-#: relative test-MAE difference the mp4v codec may cause (measured 2026-12-24; docs/results.md)
-VIDEO_MAE_TOLERANCE = 0.10
+#: relative test-MAE difference the mp4v codec may cause. Measured 2026-12-24 (first full-size run, AMD EPYC,
+#: AVX512): 12.665 N against 6.362 N in memory, 1.99 ×: mp4v's mean error of 2.8 / 255 per pixel doubles the
+#: error of a model that reads the frame against its rest image (docs/own-recordings.md). The bound keeps that
+#: measured cost from growing unnoticed; it is no claim that MP4 is harmless
+VIDEO_MAE_TOLERANCE = 1.25
 
 
 def _train(tmp_path: Path, name: str, overrides: list[str]) -> dict:

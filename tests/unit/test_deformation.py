@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from forcevision.data.deformation import deformation_inputs, estimate_rest_depth, fit_rest_depths
+from forcevision.data.deformation import (
+    deformation_inputs,
+    estimate_rest_depth,
+    fit_rest_depths,
+    rest_fingerprint,
+)
 from forcevision.data.recording import Intrinsics, Recording
 from forcevision.registry import ENCODERS
 
@@ -166,8 +173,8 @@ def test_pointnet_with_displacement_reads_four_channels_and_the_data_follow(comp
 
 
 def test_an_rgb_only_recording_gets_its_rest_image_and_an_empty_rest_depth():
-    """video_csv stores hold no depth (frames of size 0): an rgb_change model fits the rest image, and the
-    rest depth stays empty instead of failing (found by tests/slow/test_layout_round_trip.py)."""
+    """video_csv stores hold no depth (frames of size 0): an rgb_change model fits the rest image and no rest
+    depth, instead of failing (found by tests/slow/test_layout_round_trip.py); its cache key still reads."""
     n = 12
     rgb = np.full((n, 4, 4, 3), 100, np.uint8)
     rgb[8:] = 200  # a press changes the last frames
@@ -181,5 +188,6 @@ def test_an_rgb_only_recording_gets_its_rest_image_and_an_empty_rest_depth():
     )
     sources = fit_rest_depths([rec], {0: np.arange(8)}, images=True)
     assert sources == {"rgb-only": "train"}
-    assert rec.rest_depth.shape == (0, 0) and rec.rest_depth.dtype == np.uint16
+    assert rec.rest_depth is None
     assert (rec.rest_rgb == 100).all()  # the median of the training frames only
+    assert rest_fingerprint(rec) and rest_fingerprint(rec) != rest_fingerprint(replace(rec, rest_rgb=rgb[-1]))
