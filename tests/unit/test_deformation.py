@@ -172,7 +172,7 @@ def test_pointnet_with_displacement_reads_four_channels_and_the_data_follow(comp
     assert batch["features"]["points"].shape[-1] == module.estimator.out_dims["points"]
 
 
-def test_an_rgb_only_recording_gets_its_rest_image_and_an_empty_rest_depth():
+def test_an_rgb_only_recording_gets_its_rest_image_and_no_rest_depth():
     """video_csv stores hold no depth (frames of size 0): an rgb_change model fits the rest image and no rest
     depth, instead of failing (found by tests/slow/test_layout_round_trip.py); its cache key still reads."""
     n = 12
