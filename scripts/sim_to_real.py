@@ -55,7 +55,7 @@ def arms(
         pre = out / "pre" / str(seed)
         if not (pre / "metrics.json").is_file():
             _run([*MODEL, *(pretrain or []), f"seed={seed}", f"hydra.run.dir={pre}"])
-        ckpt = pre / "checkpoints" / "best.ckpt"
+        ckpt, synthetic_mae = pre / "checkpoints" / "best.ckpt", _metrics(pre)["test"]["mae"]
         runs = {
             "pretrained": (["eval", f"ckpt_path={ckpt}", *real], out / "pretrained" / str(seed)),
             "fine-tuned": (
@@ -76,7 +76,7 @@ def arms(
                     "median_baseline": (metrics.get("baselines", {}).get("median") or {})
                     .get("test", {})
                     .get("mae"),
-                    "synthetic_test_mae": _metrics(pre)["test"]["mae"],
+                    "synthetic_test_mae": synthetic_mae,
                 }
             )
         print(

@@ -146,7 +146,7 @@ def goals_record(result: Mapping[str, Any]) -> dict[str, Any]:
         if what == "extraction":
             got = fractions.get(kind)
             source = "vgg16 ÷ matmul.fp32_gflops" if kind == "fp32" else "int8.vgg16 ÷ matmul.int8_gops"
-            out[key] = {**_entry(got["fraction"] if got else None, goal, source)}
+            out[key] = _entry(got["fraction"] if got else None, goal, source)
             out[key]["kernels"] = _kernels(limited, kind == "int8")
             continue
         stream = result["streams"][what]

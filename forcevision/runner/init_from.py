@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torch import nn
 
 from forcevision.models.estimator import ForceEstimator
 from forcevision.models.weights import set_frozen
@@ -80,14 +79,10 @@ def _check_components(
                 )
     for part in ("fusion", "temporal"):
         if part in parts:
-            mine = _name(getattr(estimator, part))
+            mine = getattr(getattr(estimator, part), "component_name", None)
             other = (model.get(part) or {}).get("name")
             if mine != other:
                 raise ValueError(f"init_from: model.{part} is '{mine}' here but '{other}' in '{path}'")
-
-
-def _name(module: nn.Module) -> str | None:
-    return getattr(module, "component_name", None)
 
 
 def load_initial_weights(
