@@ -10,11 +10,12 @@ bench's held-out frames; the force-MAE cost only where ``bench/int8.py --mae`` w
 The goals are for a 2-core AVX2 CPU: on another CPU ``met`` says how that machine compares.
 
 Kernel limits (``ATEN_CPU_CAPABILITY``, ``ONEDNN_MAX_CPU_ISA``, ``MKL_ENABLE_INSTRUCTIONS``) make torch,
-oneDNN and MKL compute as an AVX2 CPU does, but not onnxruntime: its MLAS kernels choose their instruction
-set from the CPU itself. Under such limits every goal read off a configuration that runs an onnxruntime
-graph (an exported slot or head, an int8 slot, the int8 extraction) says ``kernels: "onnxruntime
-unlimited"``, and each stream goal also gives the best configuration that runs in torch alone
-(``torch_only``), the number that the limits do make an AVX2 CPU's.
+oneDNN, MKL and inductor's generated code compute as an AVX2 CPU does, but not onnxruntime: its MLAS
+kernels choose their instruction set from the CPU itself. Under such limits each goal is read off the best
+configuration that runs in torch alone (``torch_only``; the inductor-compiled and torch-int8 slots
+included) and says ``kernels: "limited"``; the best with onnxruntime is beside it as
+``onnxruntime_unlimited``, not an AVX2 CPU's number. Without any torch configuration of a goal's class, the
+goal is read off onnxruntime's and says ``kernels: "onnxruntime unlimited"``.
 """
 
 from __future__ import annotations
@@ -49,9 +50,10 @@ GOALS_AVX2: dict[str, tuple[str, str, float]] = {
 
 
 def precision_class(precision: Mapping[str, str] | str) -> str:
-    """``int8`` if any slot runs int8, else ``bf16`` if any runs bf16, else ``fp32``."""
+    """``int8`` if any slot runs int8 (onnxruntime's or torch's), else ``bf16`` if any runs bf16, else
+    ``fp32`` (an inductor-compiled slot included)."""
     values = set(precision.values()) if isinstance(precision, Mapping) else {str(precision)}
-    return "int8" if "int8" in values else "bf16" if "bf16" in values else "fp32"
+    return "int8" if any(v.startswith("int8") for v in values) else "bf16" if "bf16" in values else "fp32"
 
 
 def best_by_precision(stream: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
@@ -75,7 +77,9 @@ def extraction_fractions(result: Mapping[str, Any]) -> dict[str, dict[str, Any]]
     """VGG16's extraction rate over the matmul rate of its precision: fp32 (``vgg16`` over the fp32 matmul),
     bf16 where it ran (over the bf16 matmul) and int8 (``int8.vgg16``'s int8 graph at the batch of those
     timed with the fewest ms per frame, as an extraction would choose it, VGG16's multiply-add count ÷ its
-    time, over the int8 GEMM rate; its leading convolutions kept in float, if any, count as int8 work). ``{precision: {gflops, peak_gflops, fraction, ms_per_frame}}``."""
+    time, over the int8 GEMM rate; its leading convolutions kept in float, if any, count as int8 work), and
+    ``int8_torch`` the same for torch's int8 VGG16 (inductor, oneDNN) over torch's int8 GEMM rate.
+    ``{precision: {gflops, peak_gflops, fraction, ms_per_frame, batch}}``."""
     vgg, rates = result["vgg16"], result["matmul"]
     out: dict[str, dict[str, Any]] = {
         "fp32": _fraction(vgg["fp32_gflops"], rates["fp32_gflops"], vgg["fp32_ms_per_frame"], vgg["batch"])
@@ -83,12 +87,16 @@ def extraction_fractions(result: Mapping[str, Any]) -> dict[str, dict[str, Any]]
     if vgg.get("precision") == "bf16":
         out["bf16"] = _fraction(vgg["gflops"], rates["bf16_gflops"], vgg["ms_per_frame"], vgg["batch"])
     int8 = (result.get("int8") or {}).get("vgg16")
-    if int8 and "int8_gops" in rates:
-        timed = {str(b): float(ms) for b, ms in int8["ms_per_frame"]["onnx_int8"].items()}
-        batch = min(timed, key=lambda b: (timed[b], -int(b)))
-        ms = timed[batch]
-        gops = float(vgg["gflop_per_frame"]) / (ms * 1e-3)
-        out["int8"] = _fraction(gops, rates["int8_gops"], ms, int(batch))
+    for kind, precision, rate in (
+        ("int8", "onnx_int8", "int8_gops"),
+        ("int8_torch", "torch_int8", "int8_torch_gops"),
+    ):
+        if int8 and rate in rates and precision in int8["ms_per_frame"]:
+            timed = {str(b): float(ms) for b, ms in int8["ms_per_frame"][precision].items()}
+            batch = min(timed, key=lambda b: (timed[b], -int(b)))
+            ms = timed[batch]
+            gops = float(vgg["gflop_per_frame"]) / (ms * 1e-3)
+            out[kind] = _fraction(gops, rates[rate], ms, int(batch))
     return out
 
 
@@ -125,6 +133,28 @@ def _torch_only(stream: Mapping[str, Any], kind: str) -> dict[str, Any] | None:
     return {"value": best["fps_p50"], "label": best["label"]} if best else None
 
 
+def _extraction_entry(
+    fractions: Mapping[str, Mapping[str, Any]], kind: str, goal: float, limited: bool
+) -> dict[str, Any]:
+    """An extraction fraction's goal entry: fp32 over the fp32 matmul; int8 over the int8 GEMM, torch's
+    (inductor int8 over ``torch._int_mm``) under the kernel limits, where it is measured, else onnxruntime's."""
+    if kind == "fp32":
+        got, source, onnxruntime = fractions.get("fp32"), "vgg16 ÷ matmul.fp32_gflops", False
+    elif limited and "int8_torch" in fractions:
+        got, source, onnxruntime = (
+            fractions["int8_torch"],
+            "int8.vgg16 torch_int8 ÷ matmul.int8_torch_gops",
+            False,
+        )
+    else:
+        got, source, onnxruntime = fractions.get("int8"), "int8.vgg16 onnx_int8 ÷ matmul.int8_gops", True
+    entry = _entry(got["fraction"] if got else None, goal, source)
+    entry["kernels"] = _kernels(limited, onnxruntime)
+    if limited and not onnxruntime and kind != "fp32" and "int8" in fractions:
+        entry["onnxruntime_unlimited"] = {"value": fractions["int8"]["fraction"], "label": "onnx_int8"}
+    return entry
+
+
 def goals_record(result: Mapping[str, Any]) -> dict[str, Any]:
     """``goals_avx2``: each of :data:`GOALS_AVX2` as ``{value, goal, met, from}`` (``from``: where in the
     result the value is), the int8 image slots' accuracy cost, and the machine they were measured on."""
@@ -139,23 +169,29 @@ def goals_record(result: Mapping[str, Any]) -> dict[str, Any]:
     if limited:
         out["onnxruntime_limited"] = False
         out["note"] += (
-            "; the kernel limits bind torch, oneDNN and MKL, not onnxruntime (MLAS picks its instruction set "
-            "from the CPU): numbers with kernels 'onnxruntime unlimited' are not an AVX2 CPU's"
+            "; the kernel limits bind torch, oneDNN, MKL and inductor's code, not onnxruntime (MLAS picks its "
+            "instruction set from the CPU): each goal is read off the best configuration in torch alone "
+            "(kernels 'limited'), the onnxruntime one beside it is not an AVX2 CPU's"
         )
     for key, (what, kind, goal) in GOALS_AVX2.items():
         if what == "extraction":
-            got = fractions.get(kind)
-            source = "vgg16 ÷ matmul.fp32_gflops" if kind == "fp32" else "int8.vgg16 ÷ matmul.int8_gops"
-            out[key] = _entry(got["fraction"] if got else None, goal, source)
-            out[key]["kernels"] = _kernels(limited, kind == "int8")
+            out[key] = _extraction_entry(fractions, kind, goal, limited)
             continue
         stream = result["streams"][what]
         best = best_by_precision(stream).get(kind)
+        alone = _torch_only(stream, kind)
+        if limited and alone is not None:  # under the limits, only torch's numbers are an AVX2 CPU's
+            out[key] = _entry(alone["value"], goal, f"streams.{what}.configs[{alone['label']!r}].fps_p50")
+            out[key]["kernels"] = "limited"
+            out[key]["torch_only"] = alone
+            if best and best["label"] != alone["label"]:
+                out[key]["onnxruntime_unlimited"] = {"value": best["fps_p50"], "label": best["label"]}
+            continue
         source = f"streams.{what}.configs[{best['label']!r}].fps_p50" if best else f"no {kind} stream"
         out[key] = _entry(best["fps_p50"] if best else None, goal, source)
         if best:
             out[key]["kernels"] = _kernels(limited, uses_onnxruntime(stream["configs"][best["label"]]))
-            out[key]["torch_only"] = _torch_only(stream, kind)
+            out[key]["torch_only"] = alone
     for name, section in (result.get("int8") or {}).items():
         if isinstance(section, Mapping) and "relative_difference_vs_torch_fp32" in section:
             out[f"{name}_int8_relative_feature_difference"] = {

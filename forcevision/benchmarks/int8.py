@@ -46,7 +46,7 @@ from forcevision.registry import ENCODERS
 
 __all__ = [
     "PRECISIONS",
-    "bench_image_inputs",
+    "bench_slot_inputs",
     "bench_int8_runners",
     "calibration_split",
     "encoder_precisions",
@@ -54,10 +54,11 @@ __all__ = [
     "int8_matmul_gops",
     "int8_matmul_rate",
     "liver_frames",
+    "torch_int8_matmul_rate",
 ]
 
 #: what is timed, in this order within each round
-PRECISIONS = ("torch_fp32", "torch_bf16_autocast", "onnx_fp32", "onnx_int8")
+PRECISIONS = ("torch_fp32", "torch_bf16_autocast", "onnx_fp32", "onnx_int8", "torch_int8")
 #: the opset of the int8 GEMM graph (MatMulInteger is in the default domain from opset 10)
 _MATMUL_OPSET = 13
 
@@ -79,12 +80,15 @@ def calibration_split(frames: Tensor, calibration: int) -> tuple[Tensor, Tensor]
     return frames[: 2 * n : 2], held_out
 
 
-def bench_image_inputs(frames: Sequence[Mapping[str, str]], input_key: str = "rgb") -> Tensor:
-    """The model inputs (``[N, C, H, W]`` uint8) of bench frames (PNG paths, :func:`decode`) for an image
-    encoder reading ``input_key``, converted as the stream converts them."""
+def bench_slot_inputs(
+    frames: Sequence[Mapping[str, str]], input_key: str = "rgb", points: Any = None, intrinsics: Any = None
+) -> Tensor:
+    """The model inputs of bench frames (PNG paths, :func:`decode`) for an encoder reading ``input_key``
+    (``[N, C, H, W]`` uint8 for an image; ``[N, P, C]`` clouds of ``points``, the checkpoint's spec, from the
+    depth with ``intrinsics``), converted as the stream converts them."""
     from forcevision.inference.backends import FrameConverter
 
-    convert = FrameConverter([input_key])
+    convert = FrameConverter([input_key], points=points, intrinsics=intrinsics)
     if not frames:
         raise ValueError("bench int8: no frames to convert")
     return torch.cat([convert(decode(frame))[input_key] for frame in frames])
@@ -106,7 +110,7 @@ def bench_int8_runners(
     info: dict[str, dict[str, Any]] = {}
     for slot in slots:
         encoder = module.estimator.encoders[slot]
-        inputs = bench_image_inputs(frames[: 2 * max(1, int(calibration))], encoder.input_key)
+        inputs = bench_slot_inputs(frames[: 2 * max(1, int(calibration))], encoder.input_key)
         cal, _ = calibration_split(inputs, calibration)
         said: list[str] = []
         started = time.perf_counter()
@@ -166,6 +170,23 @@ def int8_matmul_rate(
     }
 
 
+def torch_int8_matmul_rate(n: int = 2048, repeats: int = 5, budget_s: float | None = None) -> dict[str, Any]:
+    """The int8 GEMM rate torch's int8 layers compute at: ``torch._int_mm`` on ``n × n`` int8 matrices
+    (→ int32; oneDNN's kernel, so it obeys ``ONEDNN_MAX_CPU_ISA`` as the inductor int8 slots do), timed as
+    :func:`int8_matmul_rate`. ``int8_gops``: 2n³ integer operations per second, in G."""
+    rng = torch.Generator().manual_seed(1)
+    a = torch.randint(-128, 128, (n, n), dtype=torch.int8, generator=rng)
+    b = torch.randint(-128, 128, (n, n), dtype=torch.int8, generator=rng)
+    timing = budgeted_ms(lambda: torch._int_mm(a, b), repeats, budget_s, warmup=2)
+    return {
+        "n": int(n),
+        "int8_gops": 2 * n**3 / (timing.ms * 1e-3) / 1e9,
+        "kernel": "torch._int_mm s8 × s8 → s32 (oneDNN)",
+        "threads": int(torch.get_num_threads()),
+        "runs": timing.record(),
+    }
+
+
 def int8_matmul_gops(
     n: int = 2048, repeats: int = 5, budget_s: float | None = None, threads: int | None = None
 ) -> float:
@@ -173,10 +194,37 @@ def int8_matmul_gops(
     return float(int8_matmul_rate(n, repeats, budget_s, threads)["int8_gops"])
 
 
+class _ByBatch:
+    """Static-batch torch int8 runners (one compiled graph per batch: 2-2.5× faster than one graph for any
+    batch at VGG16's batch 1-2 here) as one callable; a batch without its own graph runs frame by frame on
+    the batch-1 graph."""
+
+    def __init__(self, runners: Mapping[int, Any]) -> None:
+        if 1 not in runners:
+            raise ValueError(f"torch int8 runners: batch 1 is needed, got batches {sorted(runners)}")
+        self.runners = dict(runners)
+        prepare = sum(r.info["prepare_s"] for r in self.runners.values())
+        self.info = {**self.runners[1].info, "batch": sorted(self.runners), "prepare_s": round(prepare, 1)}
+
+    def __call__(self, x: Tensor) -> Tensor:
+        if len(x) in self.runners:
+            return self.runners[len(x)](x)
+        return torch.cat([self.runners[1](x[i : i + 1]) for i in range(len(x))])
+
+
+def _torch_int8_by_batch(encoder: nn.Module, calibration: Tensor, batches: Sequence[int]) -> _ByBatch:
+    """A torch int8 graph of ``encoder`` per batch of ``batches`` and for batch 1, calibrated on ``calibration``."""
+    from forcevision.inference.torch_slots import torch_int8_encoder
+
+    wanted = sorted({1, *(int(b) for b in batches if int(b) <= len(calibration))})
+    return _ByBatch({b: torch_int8_encoder(encoder, calibration, batch=b) for b in wanted})
+
+
 def _runners(
-    encoder: nn.Module, onnx_path: Path | None, int8: Any, wanted: Sequence[str]
+    encoder: nn.Module, onnx_path: Path | None, int8: Any, wanted: Sequence[str], int8_torch: Any = None
 ) -> dict[str, Callable[[Tensor], Tensor]]:
-    """The runners of ``wanted`` (:data:`PRECISIONS`, in that order); ``onnx_path`` only for ``onnx_fp32``."""
+    """The runners of ``wanted`` (:data:`PRECISIONS`, in that order); ``onnx_path`` only for ``onnx_fp32``,
+    ``int8`` (onnxruntime) and ``int8_torch`` (inductor) only for theirs."""
     session = ort_session(onnx_path, spinning=False) if onnx_path is not None else None
 
     def torch_fp32(x: Tensor) -> Tensor:
@@ -191,7 +239,7 @@ def _runners(
         assert session is not None
         return torch.from_numpy(session.run(None, {session.get_inputs()[0].name: x.numpy()})[0])
 
-    every = dict(zip(PRECISIONS, (torch_fp32, torch_bf16, onnx_fp32, int8), strict=True))
+    every = dict(zip(PRECISIONS, (torch_fp32, torch_bf16, onnx_fp32, int8, int8_torch), strict=True))
     return {p: every[p] for p in PRECISIONS if p in wanted}
 
 
@@ -240,11 +288,13 @@ def encoder_precisions(
     held_out = held_out[:held_out_at_most] if held_out_at_most is not None else held_out
     if len(held_out) == 0:
         raise ValueError(f"frames: {len(frames)} frames leave none held out after {len(cal)} calibrate")
-    int8, quantise_s = None, 0.0
+    int8, quantise_s, int8_torch = None, 0.0, None
     if "onnx_int8" in wanted:
         started = time.perf_counter()
         int8 = quantize_image_encoder(encoder, cal, cache_dir, options=options)
         quantise_s = time.perf_counter() - started
+    if "torch_int8" in wanted:
+        int8_torch = _torch_int8_by_batch(encoder, cal, batches)
     with tempfile.TemporaryDirectory(prefix="forcevision-bench-int8-") as work:
         path = None
         if "onnx_fp32" in wanted:
@@ -253,7 +303,7 @@ def encoder_precisions(
             export_graph(
                 encoder, (cal[:2],), path, [encoder.input_key], FEATURES_OUTPUT, axes, AA_RESIZE_OPSET, name
             )
-        runners = _runners(encoder, path, int8, sorted(wanted))
+        runners = _runners(encoder, path, int8, sorted(wanted), int8_torch)
     reference = _batched(runners["torch_fp32"], held_out)
     difference = {
         p: 0.0 if p == "torch_fp32" else relative_difference(_batched(run, held_out), reference)
@@ -292,6 +342,7 @@ def encoder_precisions(
         },
         "relative_difference_vs_torch_fp32": {p: round(v, 5) for p, v in difference.items()},
         "int8": {**int8.info, "quantise_s": round(quantise_s, 1)} if int8 is not None else None,
+        "torch_int8": dict(int8_torch.info) if int8_torch is not None else None,
         "repeats": len(next(iter(next(iter(times.values())).values()))),
     }
 

@@ -6,7 +6,10 @@ each configuration's forces are compared with the composition's first (fp32) con
 precision ``int8`` (an image encoder) runs as an int8 onnxruntime graph calibrated on the bench's own frames
 (:func:`forcevision.benchmarks.int8.bench_int8_runners`: every other one of the first ``2 × int8_calibration``,
 deterministic), cached in ``int8_cache_dir``; quantising (or loading) it is recorded as ``int8_prepare_s``,
-never inside a rate.
+never inside a rate. A slot at :data:`INDUCTOR` runs compiled by inductor in fp32, one at
+:data:`INT8_INDUCTOR` as static int8 in torch (PT2E, oneDNN kernels; :mod:`forcevision.inference.torch_slots`),
+calibrated on the same frames and compiled before its first timed frame: every kernel of those slots obeys
+the CPU limits (``ATEN_CPU_CAPABILITY``, ``ONEDNN_MAX_CPU_ISA``), unlike onnxruntime's.
 """
 
 from __future__ import annotations
@@ -23,7 +26,16 @@ from forcevision.benchmarks.inputs import decode, untrained_module
 from forcevision.benchmarks.onnx_agreement import export_untrained
 from forcevision.utils.precision import auto_precision, resolve_precision
 
+#: a slot's value in a configuration's precision: the encoder compiled by inductor, fp32
+INDUCTOR = "inductor"
+#: a slot's value in a configuration's precision: static int8 in torch (PT2E), compiled by inductor
+INT8_INDUCTOR = "int8-inductor"
+#: the slot values that are torch runners built by :func:`torch_slot_runners`, not a torch precision
+TORCH_ENGINES = (INDUCTOR, INT8_INDUCTOR)
+
 __all__ = [
+    "INDUCTOR",
+    "INT8_INDUCTOR",
     "PIPELINE_CONFIGS",
     "STREAM_CONFIGS",
     "backend_for",
@@ -131,6 +143,7 @@ def stream_rate(
             ),
             int8_calibration=int8_calibration,
             int8_cache_dir=int8_cache_dir,
+            intrinsics=recording.intrinsics,
         )
         lookahead = int(backend.lookahead)
         first_out = max(warmup, int(backend.lookbehind) + lookahead)  # the first timed output's push
@@ -186,16 +199,26 @@ def backend_for(
     export: Callable[[], Path] | None = None,
     int8_calibration: int = 32,
     int8_cache_dir: str | Path | None = None,
+    intrinsics: Any = None,
 ) -> tuple[Any, dict[str, str], dict[str, Any] | None]:
     """A stream's backend of ``module``: torch at ``precision`` (a string or per slot), ``onnx_slots`` in
-    onnxruntime (fp32 graphs from ``export()``, an export folder), and ``int8`` slots (image encoders) as
+    onnxruntime (fp32 graphs from ``export()``, an export folder), ``int8`` slots (image encoders) as
     int8 graphs calibrated on ``frames`` (:func:`~forcevision.benchmarks.int8.bench_int8_runners`,
-    ``ort_threads`` threads). Returns the backend, the precision per slot (``int8`` where it runs so)
-    and how the int8 graphs were made (None without any)."""
+    ``ort_threads`` threads), and :data:`TORCH_ENGINES` slots as inductor-compiled torch runners
+    (:func:`torch_slot_runners`; ``intrinsics``: the recording's, for a points slot's calibration clouds).
+    Returns the backend, the precision per slot (``int8`` where it runs so, the engine's name for a torch
+    runner) and how the int8 graphs and runners were made (None without any)."""
     from forcevision.inference.backends import TorchBackend, onnx_where_asked
     from forcevision.inference.int8_slots import split_precision, with_int8
 
     slots = {slot: enc.input_key for slot, enc in module.estimator.encoders.items()}
+    engines = (
+        {s: str(v) for s, v in precision.items() if v in TORCH_ENGINES}
+        if isinstance(precision, Mapping)
+        else {}
+    )
+    if engines:
+        precision = {s: ("32" if s in engines else v) for s, v in precision.items()}
     in_torch, int8 = split_precision(precision if isinstance(precision, Mapping) else str(precision), slots)
     torch_backend = TorchBackend(module, precision=in_torch, channels_last=channels_last)
     backend: Any = torch_backend
@@ -205,16 +228,56 @@ def backend_for(
         if export is None:
             raise ValueError(f"onnx_slots {list(onnx_slots)}: give export= (a function making the export)")
         backend = onnx_where_asked(backend, OnnxBackend(export(), threads=ort_threads), onnx_slots)
-    precisions = {**torch_backend.precisions, **dict.fromkeys(int8, "int8")}
-    if not int8:
+    precisions = {**torch_backend.precisions, **dict.fromkeys(int8, "int8"), **engines}
+    if not int8 and not engines:
         return backend, precisions, None
     from forcevision.benchmarks.int8 import bench_int8_runners
 
     runners, info = bench_int8_runners(
         module, int8, frames, int8_calibration, int8_cache_dir, threads=ort_threads
     )
+    if engines:
+        compiled, compiled_info = torch_slot_runners(module, engines, frames, int8_calibration, intrinsics)
+        runners, info = {**runners, **compiled}, {**info, **compiled_info}
     prepare = sum(part["prepare_s"] for part in info.values())
     return with_int8(backend, runners), precisions, {"slots": info, "int8_prepare_s": round(prepare, 1)}
+
+
+def torch_slot_runners(
+    module: Any,
+    engines: Mapping[str, str],
+    frames: Sequence[Mapping[str, str]],
+    calibration: int = 32,
+    intrinsics: Any = None,
+) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """A torch runner per slot of ``engines`` (slot → :data:`INDUCTOR` or :data:`INT8_INDUCTOR`): compiled
+    by inductor and run once on a calibration input (so no timed frame compiles), the int8 ones calibrated
+    on the same bench frames as the onnxruntime int8 graphs (every other one of the first
+    ``2 × calibration``); and per slot how it was made (``prepare_s``: building and compiling)."""
+    from forcevision.benchmarks.int8 import bench_slot_inputs, calibration_split
+    from forcevision.inference.backends import checkpoint_points
+    from forcevision.inference.torch_slots import compiled_encoder, torch_int8_encoder
+
+    runners: dict[str, Any] = {}
+    info: dict[str, dict[str, Any]] = {}
+    for slot, engine in engines.items():
+        encoder = module.estimator.encoders[slot]
+        started = time.perf_counter()
+        inputs = bench_slot_inputs(
+            frames[: 2 * max(1, int(calibration))],
+            encoder.input_key,
+            points=checkpoint_points(module),
+            intrinsics=intrinsics,
+        )
+        cal, _ = calibration_split(inputs, calibration)
+        if engine == INT8_INDUCTOR:
+            runner = torch_int8_encoder(encoder, cal, batch=1)
+        else:
+            runner = compiled_encoder(encoder)
+            runner(cal[:1])  # compiles now, not in the first streamed frame
+        runner.info["prepare_s"] = round(time.perf_counter() - started, 1)
+        runners[slot], info[slot] = runner, dict(runner.info)
+    return runners, info
 
 
 def difference_to(reference: Mapping[str, Any], other: Mapping[str, Any]) -> dict[str, float]:
@@ -247,12 +310,31 @@ STREAM_CONFIGS: dict[str, list[tuple[str, dict[str, str], bool, tuple[str, ...]]
             ("head",),
         ),
         ("onnxruntime int8 lite0 + fp32 PointNet + head", {"rgb": "int8"}, False, ("points", "head")),
+        ("torch, lite0 compiled (inductor)", {"rgb": INDUCTOR}, False, ()),
+        (
+            "torch, lite0 compiled, PointNet int8 (inductor)",
+            {"rgb": INDUCTOR, "points": INT8_INDUCTOR},
+            False,
+            (),
+        ),
+        (
+            "torch int8 lite0 + PointNet (inductor)",
+            {"rgb": INT8_INDUCTOR, "points": INT8_INDUCTOR},
+            False,
+            (),
+        ),
     ],
     "rpctcn_vgg16": [
         ("torch VGG16 fp32", {}, True, ()),
         ("torch VGG16 {auto}", {"rgb": "auto"}, True, ()),
         ("torch VGG16 {auto}, PointNet {auto}", {"rgb": "auto", "points": "auto"}, True, ()),
         ("onnxruntime int8 VGG16, torch PointNet {auto}", {"rgb": "int8", "points": "auto"}, False, ()),
+        (
+            "torch int8 VGG16 + PointNet (inductor)",
+            {"rgb": INT8_INDUCTOR, "points": INT8_INDUCTOR},
+            False,
+            (),
+        ),
     ],
     "dh_tcn_causal": [
         ("torch fp32", {}, False, ()),
@@ -315,6 +397,12 @@ PIPELINE_CONFIGS: dict[str, list[tuple[str, str, int | None, dict[str, Any]]]] =
     ],
     "rpctcn_vgg16": [
         (
+            "pipelined: decode, points (1 thread) → torch int8 VGG16 + PointNet (inductor) + head (2 threads)",
+            "torch int8 VGG16 + PointNet (inductor)",
+            None,
+            {"early_slots": [], "prepare_threads": 1, "model_threads": 2},
+        ),
+        (
             "pipelined: decode, points, PointNet (1 thread) → VGG16 {auto} + head (2 threads)",
             "torch VGG16 {auto}",
             None,
@@ -349,7 +437,8 @@ def resolved_configs(name: str, device: str = "cpu") -> tuple[dict[str, Backends
     twins: dict[str, str] = {}
     for label, precision, channels_last, onnx_slots in STREAM_CONFIGS[name]:
         resolved = {
-            slot: resolve_precision(p, device, f"STREAM_CONFIGS['{name}']") for slot, p in precision.items()
+            slot: p if p in TORCH_ENGINES else resolve_precision(p, device, f"STREAM_CONFIGS['{name}']")
+            for slot, p in precision.items()
         }
         spec = ({k: v for k, v in resolved.items() if v != "32"}, bool(channels_last), tuple(onnx_slots))
         label = label.format(auto=_auto_name(device))

@@ -43,9 +43,10 @@ from forcevision.benchmarks.inputs import (
 )
 from forcevision.benchmarks.int8 import (
     PRECISIONS,
-    bench_image_inputs,
+    bench_slot_inputs,
     encoder_precisions,
     int8_matmul_rate,
+    torch_int8_matmul_rate,
 )
 from forcevision.benchmarks.machine import machine_record, native_bf16
 from forcevision.benchmarks.matmul import matmul_rates, rate_key
@@ -221,7 +222,7 @@ def int8_section(
     out: dict[str, Any] = {}
     for name, model in (INT8_ENCODERS if encoders is None else encoders).items():
         encoder = untrained_module(model).estimator.encoders["rgb"]
-        inputs = bench_image_inputs(frames[: 2 * calibration + held_out], encoder.input_key)
+        inputs = bench_slot_inputs(frames[: 2 * calibration + held_out], encoder.input_key)
         out[name] = encoder_precisions(
             name,
             inputs,
@@ -311,6 +312,11 @@ def _measure_all(
     gemm = timed("matmul_int8", lambda: int8_matmul_rate(1024 if quick else 2048, budget_s=budget))
     result["matmul"]["int8_gops"] = gemm["int8_gops"]
     result["matmul"]["runs"]["int8"] = {**gemm["runs"], "kernel": gemm["kernel"], "n": gemm["n"]}
+    gemm = timed(
+        "matmul_int8_torch", lambda: torch_int8_matmul_rate(1024 if quick else 2048, budget_s=budget)
+    )
+    result["matmul"]["int8_torch_gops"] = gemm["int8_gops"]
+    result["matmul"]["runs"]["int8_torch"] = {**gemm["runs"], "kernel": gemm["kernel"], "n": gemm["n"]}
     result["matmul_fp32_gflops"] = result["matmul"]["fp32_gflops"]
     result["matmul_bf16_gflops"] = result["matmul"]["bf16_gflops"]
     result["matmul_int8_gops"] = result["matmul"]["int8_gops"]

@@ -174,15 +174,18 @@ def goals_table(goals: Mapping[str, Any]) -> str:
         f"{'' if goals.get('machine_is_avx2_only') else ' (not AVX2-only: met says how this CPU compares)'}:",
         "",
     ]
-    if goals.get("onnxruntime_limited") is False:
+    limited = goals.get("onnxruntime_limited") is False
+    if limited:
         lines += [
-            "The kernel limits bind torch, oneDNN and MKL but not onnxruntime, whose MLAS kernels pick their "
-            "instruction set from the CPU: a row whose kernels are *onnxruntime unlimited* is this CPU's "
-            "onnxruntime, not an AVX2 CPU's; *torch only* is the best stream without onnxruntime.",
+            "The kernel limits bind torch, oneDNN, MKL and inductor's code but not onnxruntime, whose MLAS "
+            "kernels pick their instruction set from the CPU: each value is the best configuration in torch "
+            "alone (kernels *limited*); *onnxruntime, unlimited* is the best with onnxruntime, this CPU's "
+            "own and not an AVX2 CPU's.",
             "",
         ]
+    other = "onnxruntime, unlimited" if limited else "torch only"
     lines += [
-        "| goal (`goals_avx2.<key>`) | value | goal | met | kernels | torch only | from |",
+        f"| goal (`goals_avx2.<key>`) | value | goal | met | kernels | {other} | from |",
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for key, entry in goals.items():
@@ -190,7 +193,7 @@ def goals_table(goals: Mapping[str, Any]) -> str:
             continue
         goal = entry.get("goal")
         met = entry.get("met")
-        alone = entry.get("torch_only")
+        alone = entry.get("onnxruntime_unlimited" if limited else "torch_only")
         torch_only = "—" if not alone else f"{_value(alone['value'], key)} ({alone['label']})"
         lines.append(
             f"| `{key}` | {_value(entry.get('value'), key)} | "

@@ -374,6 +374,11 @@ def test_auto_configurations_that_are_twins_on_an_avx2_cpu_are_timed_once(monkey
     assert kept == {
         "torch VGG16 fp32": ({}, True, ()),
         "onnxruntime int8 VGG16, torch PointNet fp32": ({"rgb": "int8"}, False, ()),
+        "torch int8 VGG16 + PointNet (inductor)": (
+            {"rgb": "int8-inductor", "points": "int8-inductor"},
+            False,
+            (),
+        ),
     }
     assert twins == {"torch VGG16 fp32, PointNet fp32": "torch VGG16 fp32"}
     kept, twins = stream.resolved_configs("lite_pointnet_causal")

@@ -126,6 +126,10 @@ def test_the_goals_record_has_every_goal_with_a_finite_number_on_a_tiny_quick_ru
     real_matmul, real_gemm, real_vgg = suite.matmul_rates, suite.int8_matmul_rate, suite.vgg16_extraction
     monkeypatch.setattr(suite, "matmul_rates", lambda n, **kw: real_matmul(64, **kw))
     monkeypatch.setattr(suite, "int8_matmul_rate", lambda n, **kw: real_gemm(64, **kw))
+    real_torch_gemm = suite.torch_int8_matmul_rate
+    monkeypatch.setattr(suite, "torch_int8_matmul_rate", lambda n, **kw: real_torch_gemm(64, **kw))
+    # torch's int8 encoders compile a graph per batch (tests/unit/test_torch_slots.py covers them)
+    monkeypatch.setattr(suite, "PRECISIONS", tuple(p for p in suite.PRECISIONS if p != "torch_int8"))
     monkeypatch.setattr(suite, "vgg16_extraction", lambda **kw: real_vgg(batch=1, repeats=1, size=32))
     monkeypatch.setattr(suite, "sequence_head_speed", lambda **kw: {"speedup": 1.0, "max_abs_diff": 0.0})
     monkeypatch.setattr(suite, "extract_speedup", lambda *a, **kw: {"speedup": 1.0, "frames": 1})
@@ -210,23 +214,38 @@ def test_goals_say_met_or_not_beside_each_value():
     assert missing["value"] is None and missing["met"] is False
 
 
-def test_under_kernel_limits_an_onnxruntime_number_is_flagged_and_torch_alone_given_beside_it():
-    """ATEN/oneDNN/MKL limits do not bind onnxruntime (MLAS reads the CPU's flags itself): a goal met by an
-    onnxruntime configuration says so, and the best torch-only stream stands beside it."""
+def test_under_kernel_limits_a_goal_is_read_off_torch_alone_and_onnxruntime_stands_beside_it():
+    """ATEN/oneDNN/MKL limits do not bind onnxruntime (MLAS reads the CPU's flags itself): under them a goal
+    is the best torch-only configuration's (kernels limited; a torch int8 slot counts), the faster
+    onnxruntime one beside it; a class that only onnxruntime runs is read off it and flagged."""
     limited = {**_FAKE, "machine": {**_FAKE["machine"], "kernel_limits": {"ONEDNN_MAX_CPU_ISA": "AVX2"}}}
     lite = _stream(31.0, 40.0)
     lite["configs"]["onnxruntime fp32"] = {**lite["configs"]["fp32"], "fps_p50": 50.0, "onnx_slots": ["rgb"]}
-    limited["streams"] = {**limited["streams"], "lite_pointnet_causal": lite}
-    record = goals.goals_record(limited)
+    vgg = _stream(3.0, 12.0)
+    vgg["configs"]["torch int8"] = {
+        **vgg["configs"]["int8"],
+        "fps_p50": 9.0,
+        "precision": {"rgb": "int8-inductor"},
+    }
+    limited["streams"] = {**limited["streams"], "lite_pointnet_causal": lite, "rpctcn_vgg16": vgg}
+    limited["matmul"] = {**_FAKE["matmul"], "int8_torch_gops": 250.0}
+    times = {"onnx_int8": {"1": 100.0, "8": 77.5}, "torch_int8": {"1": 124.0, "8": 150.0}}
+    record = goals.goals_record({**limited, "int8": {"vgg16": {"ms_per_frame": times}}})
     assert record["onnxruntime_limited"] is False and "not onnxruntime" in record["note"]
     fp32 = record["lite_stream_fp32_fps"]
-    assert fp32["value"] == 50.0 and fp32["kernels"] == "onnxruntime unlimited"
-    assert fp32["torch_only"] == {"value": 31.0, "label": "fp32"}
+    assert fp32["value"] == 31.0 and fp32["kernels"] == "limited" and fp32["met"]
+    assert fp32["onnxruntime_unlimited"] == {"value": 50.0, "label": "onnxruntime fp32"}
     assert record["lite_stream_int8_fps"]["kernels"] == "onnxruntime unlimited"  # int8 runs in onnxruntime
     assert record["lite_stream_int8_fps"]["torch_only"] is None
-    assert record["vgg16_stream_fp32_fps"]["kernels"] == "limited"
+    int8_vgg = record["vgg16_stream_int8_fps"]
+    assert (int8_vgg["value"], int8_vgg["kernels"], int8_vgg["met"]) == (9.0, "limited", False)
+    assert int8_vgg["onnxruntime_unlimited"]["value"] == 12.0
+    # torch's int8 VGG16: 15.5 GOP in 124 ms (batch 1, its fastest) = 125 GOP/s over torch's 250 GOP/s
+    fraction = record["vgg16_extract_int8_fraction_int8_peak"]
+    assert fraction["value"] == pytest.approx(0.5) and fraction["kernels"] == "limited"
+    assert fraction["onnxruntime_unlimited"]["value"] == pytest.approx(0.5)  # 200 over 400 GOP/s
     text = tables.goals_table(record)
-    assert "*onnxruntime unlimited*" in text and "| 31.0 fps (fp32) |" in text
+    assert "onnxruntime, unlimited" in text and "| 50.0 fps (onnxruntime fp32) |" in text
 
 
 def test_vgg16_extraction_runs_int8_and_reads_it_against_the_int8_gemm_rate(tmp_path, monkeypatch):

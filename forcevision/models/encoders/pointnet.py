@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import itertools
 
 import torch
@@ -11,7 +12,7 @@ from forcevision.models.base import Encoder
 from forcevision.models.weights import FreezableMixin, load_pretrained, set_frozen
 from forcevision.registry import ENCODERS
 
-__all__ = ["PointNetEncoder", "TNet", "folded_layers", "pointwise_max"]
+__all__ = ["LinearPointNet", "PointNetEncoder", "TNet", "folded_layers", "pointwise_max"]
 
 
 def _shared_mlp(sizes: list[int]) -> nn.Sequential:
@@ -166,6 +167,15 @@ class PointNetEncoder(FreezableMixin, Encoder):
             h = torch.bmm(h, a.to(h.dtype))
         return self.fc(pointwise_max(h, folded_layers(self.mlp2), pool=True))
 
+    def linear_form(self) -> LinearPointNet:
+        """This encoder in eval mode as :class:`LinearPointNet`: the same function, every 1×1 conv + BatchNorm
+        an ``nn.Linear`` (what int8 quantisers annotate). A copy: later changes to this one do not reach it."""
+        if not self._inference_ready():
+            raise ValueError(
+                "pointnet: linear_form needs eval mode (BatchNorm folded with its running statistics)"
+            )
+        return LinearPointNet(self).eval()
+
     def regularisation_loss(self) -> Tensor:
         """``mean_N ||I − A Aᵀ||²_F`` of the last feature transform; 0 without transforms / forward."""
         a = self.last_feature_transform
@@ -173,3 +183,59 @@ class PointNetEncoder(FreezableMixin, Encoder):
             return torch.zeros((), device=next(self.parameters()).device)
         eye = torch.eye(a.shape[-1], device=a.device, dtype=a.dtype)
         return (eye - a @ a.transpose(1, 2)).pow(2).sum(dim=(1, 2)).mean()
+
+
+def _linear_mlp(mlp: nn.Sequential) -> nn.ModuleList:
+    """A shared MLP's folded layers (:func:`folded_layers`) as ``nn.Linear`` modules (copies)."""
+    layers = nn.ModuleList()
+    for weight, bias in folded_layers(mlp):
+        linear = nn.Linear(weight.shape[0], weight.shape[1])
+        with torch.no_grad():
+            linear.weight.copy_(weight.t())
+            linear.bias.copy_(bias)
+        layers.append(linear)
+    return layers
+
+
+def _run_linear_mlp(layers: nn.ModuleList, h: Tensor, pool: bool) -> Tensor:
+    for linear in layers:
+        h = torch.relu(linear(h))
+    return h.amax(dim=1) if pool else h
+
+
+class LinearPointNet(nn.Module):
+    """A :class:`PointNetEncoder` in eval mode with each shared MLP as ``nn.Linear`` layers over ``[N, P, C]``
+    points (BatchNorm folded): equal to the encoder's eval forward, in the form int8 quantisers (PT2E's
+    X86InductorQuantizer) annotate, where the folded ``addmm`` form stays in float."""
+
+    def __init__(self, encoder: PointNetEncoder) -> None:
+        super().__init__()
+        self.in_channels = encoder.in_channels
+        self.input_mlp = _linear_mlp(encoder.input_tnet.mlp) if encoder.input_tnet is not None else None
+        self.input_fc = (
+            nn.Sequential(encoder.input_tnet.fc, encoder.input_tnet.out) if encoder.input_tnet else None
+        )
+        self.mlp1 = _linear_mlp(encoder.mlp1)
+        self.feature_mlp = _linear_mlp(encoder.feature_tnet.mlp) if encoder.feature_tnet is not None else None
+        self.feature_fc = (
+            nn.Sequential(encoder.feature_tnet.fc, encoder.feature_tnet.out) if encoder.feature_tnet else None
+        )
+        self.mlp2 = _linear_mlp(encoder.mlp2)
+        self.fc = encoder.fc
+        # copies of the encoder's modules, so quantising this one leaves the encoder as it was
+        for name in ("input_fc", "feature_fc", "fc"):
+            if getattr(self, name) is not None:
+                setattr(self, name, copy.deepcopy(getattr(self, name)))
+
+    def forward(self, x: Tensor) -> Tensor:
+        h = x.float()
+        if self.input_mlp is not None and self.input_fc is not None:
+            xyz = h[..., :3]
+            transform = self.input_fc(_run_linear_mlp(self.input_mlp, xyz, pool=True)).view(-1, 3, 3)
+            h = torch.cat([torch.bmm(xyz, transform), h[..., 3:]], dim=-1)
+        h = _run_linear_mlp(self.mlp1, h, pool=False)
+        if self.feature_mlp is not None and self.feature_fc is not None:
+            k = h.shape[-1]
+            transform = self.feature_fc(_run_linear_mlp(self.feature_mlp, h, pool=True)).view(-1, k, k)
+            h = torch.bmm(h, transform)
+        return self.fc(_run_linear_mlp(self.mlp2, h, pool=True))

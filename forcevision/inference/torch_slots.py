@@ -1,0 +1,104 @@
+"""Encoder slots compiled by inductor, in fp32 or as static int8: the fast slots whose every kernel obeys the CPU limits.
+
+``compiled_encoder`` runs an encoder through ``torch.compile`` (inductor, weights frozen: convolutions
+prepacked for oneDNN, BatchNorm folded, elementwise ops fused into C++ loops); ``torch_int8_encoder``
+quantises it statically first (PT2E with torchao's ``X86InductorQuantizer``: per-channel int8 weights,
+uint8 activations whose ranges come from calibration inputs), so its convolutions and linears are oneDNN's
+int8 kernels. Why beside onnxruntime's int8 (``forcevision.inference.int8``): oneDNN and inductor's
+generated code take their instruction set from ``ONEDNN_MAX_CPU_ISA`` and ``ATEN_CPU_CAPABILITY``, so on a
+machine whose kernels are limited to AVX2 (``make test-avx2``, the bench's AVX2 section) these slots compute
+as an AVX2 CPU does, where onnxruntime's MLAS reads the CPU's own flags. PointNet is quantised in its
+:meth:`~forcevision.models.encoders.pointnet.PointNetEncoder.linear_form` (1×1 convs as ``nn.Linear``).
+
+Either runner has the encoder's call contract (``[N, ...]`` model input → ``[N, D]`` float32 features) and
+plugs into a backend with :func:`~forcevision.inference.int8_slots.with_int8`'s slot routing.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+__all__ = ["TorchSlotRunner", "compiled_encoder", "quantisable_form", "torch_int8_encoder"]
+
+
+def quantisable_form(encoder: nn.Module) -> nn.Module:
+    """The module int8 quantisation traces: PointNet's linear form (its 1×1 convs as ``nn.Linear``, which the
+    quantiser annotates), else the encoder itself, in eval mode."""
+    linear_form = getattr(encoder, "linear_form", None)
+    return (linear_form() if callable(linear_form) else encoder).eval()
+
+
+class TorchSlotRunner:
+    """An encoder slot's compiled module as a callable: inputs → float32 features, under ``inference_mode``
+    with inductor's weight freezing on (compilation happens on the first call of each input shape, so a
+    runner is warmed up before it is timed). ``info``: how it was made (``precision``, ``prepare_s``,
+    and for int8 the calibration's size and relative feature difference)."""
+
+    def __init__(self, compiled: Callable[[Tensor], Tensor], info: dict[str, Any]) -> None:
+        self.compiled = compiled
+        self.info = info
+
+    def __call__(self, x: Tensor) -> Tensor:
+        import torch._inductor.config as inductor_config
+
+        with torch.inference_mode(), inductor_config.patch(freezing=True):
+            return self.compiled(x).float()
+
+
+def compiled_encoder(encoder: nn.Module) -> TorchSlotRunner:
+    """``encoder`` (eval mode) compiled by inductor with frozen weights, in fp32."""
+    return TorchSlotRunner(torch.compile(encoder.eval()), {"precision": "32", "engine": "inductor"})
+
+
+def _relative_difference(features: Tensor, reference: Tensor) -> float:
+    """Median over rows of ``||f − f_ref|| / ||f_ref||``."""
+    num = (features.float() - reference.float()).norm(dim=1)
+    return float((num / reference.float().norm(dim=1).clamp_min(1e-12)).median())
+
+
+def torch_int8_encoder(encoder: nn.Module, calibration: Tensor, batch: int | None = 1) -> TorchSlotRunner:
+    """``encoder`` as static int8 in torch: exported (:func:`quantisable_form`) for inputs of ``batch``
+    (None: any batch, which inductor compiles to slower loops: 1.6× PointNet's time at batch 1 here),
+    quantised by PT2E (``X86InductorQuantizer``'s default: per-channel symmetric int8 weights, per-tensor
+    uint8 activations) with activation ranges observed on ``calibration`` (``[N, ...]`` model inputs, in
+    chunks of ``batch``; a last partial chunk is left out), compiled by inductor. ``info`` has the
+    calibration's relative feature difference to the fp32 encoder (median over its inputs, measured on the
+    compiled int8 module)."""
+    from torchao.quantization.pt2e.quantize_pt2e import convert_pt2e, prepare_pt2e
+    from torchao.quantization.pt2e.quantizer import x86_inductor_quantizer as x86
+
+    step = 2 if batch is None else int(batch)  # a dynamic batch is exported at 2: 1 would be a constant
+    if step < 1 or calibration.ndim < 2 or len(calibration) < step:
+        raise ValueError(
+            f"torch int8: give at least {max(step, 1)} calibration inputs [N, ...] (batch={batch}), got shape "
+            f"{tuple(calibration.shape)}"
+        )
+    started = time.perf_counter()
+    module = quantisable_form(encoder)
+    chunks = [c for c in calibration.split(step) if len(c) == step or batch is None]
+    dims = None if batch is not None else ({0: torch.export.Dim("batch", min=1, max=4096)},)
+    exported = torch.export.export(module, (chunks[0],), dynamic_shapes=dims).module()
+    quantizer = x86.X86InductorQuantizer()
+    quantizer.set_global(x86.get_default_x86_inductor_quantization_config())
+    prepared = prepare_pt2e(exported, quantizer)
+    with torch.no_grad():
+        for chunk in chunks:
+            prepared(chunk)
+    runner = TorchSlotRunner(
+        torch.compile(convert_pt2e(prepared)), {"precision": "int8", "engine": "inductor"}
+    )
+    with torch.no_grad():
+        reference = torch.cat([encoder.eval()(chunk) for chunk in chunks])
+    features = torch.cat([runner(chunk) for chunk in chunks])
+    runner.info.update(
+        batch=batch,
+        calibration_inputs=sum(len(c) for c in chunks),
+        calibration_relative_difference=round(_relative_difference(features, reference), 6),
+        prepare_s=round(time.perf_counter() - started, 1),
+    )
+    return runner
