@@ -67,6 +67,11 @@ finetune:            # staged step (a): fine-tune encoders on per-frame force re
   weight_decay: 0.0
   patience: 3        # epochs without a better val MAE before stopping
   batch_size: 16
+  augment:           # an image slot's training frames only (forcevision.data.augment): factors 1 ± each, a shift
+    brightness: 0.2  # of at most shift_px pixels (edges replicated); no scale, rotation or crop (they change the
+    contrast: 0.2    # size of the dent the force is read from); rgb_change gets one jitter and shift for both
+    saturation: 0.2  # halves. All 0: no augmentation
+    shift_px: 4
 
 extract:             # staged feature extraction
   batch_size: 8

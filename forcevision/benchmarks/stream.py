@@ -317,12 +317,6 @@ STREAM_CONFIGS: dict[str, list[tuple[str, dict[str, str], bool, tuple[str, ...]]
             False,
             (),
         ),
-        (
-            "torch int8 lite0 + PointNet (inductor)",
-            {"rgb": INT8_INDUCTOR, "points": INT8_INDUCTOR},
-            False,
-            (),
-        ),
     ],
     "rpctcn_vgg16": [
         ("torch VGG16 fp32", {}, True, ()),

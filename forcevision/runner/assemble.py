@@ -17,6 +17,7 @@ from omegaconf import DictConfig
 
 from forcevision.config.components import to_container
 from forcevision.config.errors import CompositionError, ConfigKeyError
+from forcevision.data.augment import ImageAugment
 from forcevision.data.features import FeatureCache, extract_features, extract_precision, feature_statistics
 from forcevision.data.sharding import Shard
 from forcevision.data.windows import evenly_spaced
@@ -183,6 +184,7 @@ def _finetune(cfg: DictConfig, estimator: ForceEstimator, dm: ForceDataModule) -
         num_workers=int(cfg.data.num_workers),
         accelerator=str(cfg.trainer.accelerator),
         progress=bool(cfg.trainer.get("enable_progress_bar", True)),
+        augment=ImageAugment.from_config(ft.get("augment")),
     )
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import tempfile
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -20,6 +21,7 @@ from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint, RichProg
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, Dataset
 
+from forcevision.data.augment import ImageAugment
 from forcevision.data.datasets import FrameDataset
 from forcevision.data.frames import PointCloudSpec
 from forcevision.data.recording import Recording
@@ -57,14 +59,26 @@ class _FramesWithForce(Dataset):
         return item
 
 
+#: the inputs :class:`~forcevision.data.augment.ImageAugment` applies to (uint8 images)
+AUGMENTED_INPUTS = ("rgb", "rgb_change")
+
+
 class FrameRegression(L.LightningModule):
-    """An encoder and a linear head regressing each frame's (standardised) force; MSE, Adam."""
+    """An encoder and a linear head regressing each frame's (standardised) force; MSE, Adam. ``augment``
+    varies each training batch's images (an image encoder's only; validation frames are never augmented)."""
 
     def __init__(
-        self, encoder: Encoder, lr: float, weight_decay: float, target_mean: float, target_std: float
+        self,
+        encoder: Encoder,
+        lr: float,
+        weight_decay: float,
+        target_mean: float,
+        target_std: float,
+        augment: ImageAugment | None = None,
     ) -> None:
         super().__init__()
         self.encoder = encoder
+        self.augment = augment if augment is not None and encoder.input_key in AUGMENTED_INPUTS else None
         self.head = nn.Linear(int(encoder.out_dim), 1)
         self.lr, self.weight_decay = float(lr), float(weight_decay)
         self.target_mean, self.target_std = float(target_mean), max(float(target_std), 1e-6)
@@ -74,7 +88,10 @@ class FrameRegression(L.LightningModule):
         return self.head(self.encoder(x)).squeeze(-1) * self.target_std + self.target_mean
 
     def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> Tensor:
-        pred = self.head(self.encoder(batch[self.encoder.input_key])).squeeze(-1)
+        x = batch[self.encoder.input_key]
+        if self.augment is not None and self.augment.enabled:
+            x = self.augment(x)  # torch's RNG: seeded with the run
+        pred = self.head(self.encoder(x)).squeeze(-1)
         loss = nn.functional.mse_loss(pred, (batch["force"] - self.target_mean) / self.target_std)
         self.log("finetune/train_loss", loss, prog_bar=True, batch_size=len(pred))
         return loss
@@ -104,9 +121,11 @@ def finetune_encoders(
     accelerator: str = "auto",
     precision: str = "32",
     progress: bool = True,
+    augment: ImageAugment | None = None,
 ) -> dict[str, dict[str, float]]:
     """Fine-tune ``encoders[slot]`` for each slot in place, on training frames only; return per-slot summary
-    (best validation MAE in N and the epochs run). Frames of other splits are never seen by the optimiser."""
+    (best validation MAE in N, the epochs run and the seconds taken). Frames of other splits are never seen
+    by the optimiser; ``augment`` varies an image slot's training frames (:class:`ImageAugment`)."""
     unknown = [s for s in slots if s not in encoders]
     if unknown:
         raise ValueError(
@@ -122,7 +141,8 @@ def finetune_encoders(
             log.info("finetune: encoder slot %s has no parameters; nothing to fine-tune", slot)
             continue
         set_frozen(enc, False)
-        module = FrameRegression(enc, lr, weight_decay, float(forces.mean()), float(forces.std()))
+        module = FrameRegression(enc, lr, weight_decay, float(forces.mean()), float(forces.std()), augment)
+        started = time.perf_counter()
 
         def loader(frames: dict[int, np.ndarray], shuffle: bool, key: str = enc.input_key) -> DataLoader:
             data = _FramesWithForce(FrameDataset(recordings, frames, [key], points))
@@ -162,6 +182,8 @@ def finetune_encoders(
             if has_val and best.best_model_score is not None
             else float("nan"),
             "epochs": int(trainer.current_epoch),
+            "seconds": round(time.perf_counter() - started, 1),
+            "augmented": bool(module.augment is not None and module.augment.enabled),
         }
         log.info(
             "finetune: %s best val MAE %.3f N after %d epochs",
