@@ -17,7 +17,10 @@ device: cpu          # cpu | cuda | auto
 precision: null      # the encoders' precision: auto | 32 | bf16, or per slot ({rgb: auto, points: 32}); auto → bf16
                      # where the device computes it natively, else 32; null → the checkpoint's (its extract_precision);
                      # int8: the image encoders as int8 onnxruntime graphs (forcevision.inference.int8; needs the
-                     # onnx extra), calibrated on int8_calibration_frames frames spread over the replayed recording
+                     # onnx extra), calibrated on int8_calibration_frames frames spread over the replayed recording;
+                     # per slot also inductor (the encoder compiled by torch's inductor, fp32) or int8-inductor
+                     # (static int8 in torch, oneDNN kernels; PointNet too), e.g. {rgb: inductor, points: int8-inductor}:
+                     # the fastest torch-only stream on an AVX2 CPU (docs/performance.md); compiled before the first frame
 int8_calibration_frames: 32  # with int8: frames the activation ranges are calibrated on
 int8_cache_dir: null # with int8: keep the quantised graphs here (keyed by weights + calibration); null → rebuilt per run
 onnx: null           # an export folder of this checkpoint (python -m forcevision export): run its graphs in

@@ -24,14 +24,9 @@ import numpy as np
 
 from forcevision.benchmarks.inputs import decode, untrained_module
 from forcevision.benchmarks.onnx_agreement import export_untrained
+from forcevision.inference.torch_slots import ENGINES as TORCH_ENGINES
+from forcevision.inference.torch_slots import INDUCTOR, INT8_INDUCTOR, split_engines, torch_slot_runners
 from forcevision.utils.precision import auto_precision, resolve_precision
-
-#: a slot's value in a configuration's precision: the encoder compiled by inductor, fp32
-INDUCTOR = "inductor"
-#: a slot's value in a configuration's precision: static int8 in torch (PT2E), compiled by inductor
-INT8_INDUCTOR = "int8-inductor"
-#: the slot values that are torch runners built by :func:`torch_slot_runners`, not a torch precision
-TORCH_ENGINES = (INDUCTOR, INT8_INDUCTOR)
 
 __all__ = [
     "INDUCTOR",
@@ -205,20 +200,14 @@ def backend_for(
     onnxruntime (fp32 graphs from ``export()``, an export folder), ``int8`` slots (image encoders) as
     int8 graphs calibrated on ``frames`` (:func:`~forcevision.benchmarks.int8.bench_int8_runners`,
     ``ort_threads`` threads), and :data:`TORCH_ENGINES` slots as inductor-compiled torch runners
-    (:func:`torch_slot_runners`; ``intrinsics``: the recording's, for a points slot's calibration clouds).
+    (:func:`bench_torch_runners`; ``intrinsics``: the recording's, for a points slot's calibration clouds).
     Returns the backend, the precision per slot (``int8`` where it runs so, the engine's name for a torch
     runner) and how the int8 graphs and runners were made (None without any)."""
     from forcevision.inference.backends import TorchBackend, onnx_where_asked
     from forcevision.inference.int8_slots import split_precision, with_int8
 
     slots = {slot: enc.input_key for slot, enc in module.estimator.encoders.items()}
-    engines = (
-        {s: str(v) for s, v in precision.items() if v in TORCH_ENGINES}
-        if isinstance(precision, Mapping)
-        else {}
-    )
-    if engines:
-        precision = {s: ("32" if s in engines else v) for s, v in precision.items()}
+    precision, engines = split_engines(precision)
     in_torch, int8 = split_precision(precision if isinstance(precision, Mapping) else str(precision), slots)
     torch_backend = TorchBackend(module, precision=in_torch, channels_last=channels_last)
     backend: Any = torch_backend
@@ -237,47 +226,38 @@ def backend_for(
         module, int8, frames, int8_calibration, int8_cache_dir, threads=ort_threads
     )
     if engines:
-        compiled, compiled_info = torch_slot_runners(module, engines, frames, int8_calibration, intrinsics)
+        compiled, compiled_info = bench_torch_runners(module, engines, frames, int8_calibration, intrinsics)
         runners, info = {**runners, **compiled}, {**info, **compiled_info}
     prepare = sum(part["prepare_s"] for part in info.values())
     return with_int8(backend, runners), precisions, {"slots": info, "int8_prepare_s": round(prepare, 1)}
 
 
-def torch_slot_runners(
+def bench_torch_runners(
     module: Any,
     engines: Mapping[str, str],
     frames: Sequence[Mapping[str, str]],
     calibration: int = 32,
     intrinsics: Any = None,
 ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
-    """A torch runner per slot of ``engines`` (slot → :data:`INDUCTOR` or :data:`INT8_INDUCTOR`): compiled
-    by inductor and run once on a calibration input (so no timed frame compiles), the int8 ones calibrated
-    on the same bench frames as the onnxruntime int8 graphs (every other one of the first
-    ``2 × calibration``); and per slot how it was made (``prepare_s``: building and compiling)."""
+    """:func:`~forcevision.inference.torch_slots.torch_slot_runners` of ``engines`` calibrated on the same
+    bench frames as the onnxruntime int8 graphs (every other one of the first ``2 × calibration``), and per
+    slot how each was made (``prepare_s``: building and compiling, never inside a rate)."""
     from forcevision.benchmarks.int8 import bench_slot_inputs, calibration_split
     from forcevision.inference.backends import checkpoint_points
-    from forcevision.inference.torch_slots import compiled_encoder, torch_int8_encoder
 
-    runners: dict[str, Any] = {}
-    info: dict[str, dict[str, Any]] = {}
-    for slot, engine in engines.items():
-        encoder = module.estimator.encoders[slot]
-        started = time.perf_counter()
-        inputs = bench_slot_inputs(
+    encoders = module.estimator.encoders
+
+    def inputs(slot: str) -> Any:
+        every = bench_slot_inputs(
             frames[: 2 * max(1, int(calibration))],
-            encoder.input_key,
+            encoders[slot].input_key,
             points=checkpoint_points(module),
             intrinsics=intrinsics,
         )
-        cal, _ = calibration_split(inputs, calibration)
-        if engine == INT8_INDUCTOR:
-            runner = torch_int8_encoder(encoder, cal, batch=1)
-        else:
-            runner = compiled_encoder(encoder)
-            runner(cal[:1])  # compiles now, not in the first streamed frame
-        runner.info["prepare_s"] = round(time.perf_counter() - started, 1)
-        runners[slot], info[slot] = runner, dict(runner.info)
-    return runners, info
+        return calibration_split(every, calibration)[0]
+
+    runners = torch_slot_runners(encoders, engines, inputs)
+    return dict(runners), {slot: dict(r.info) for slot, r in runners.items()}
 
 
 def difference_to(reference: Mapping[str, Any], other: Mapping[str, Any]) -> dict[str, float]:

@@ -71,13 +71,15 @@ def stream_backend(module: Any, cfg: DictConfig, recording: Recording | None = N
     encoders) run as int8 graphs calibrated on ``recording`` (:func:`int8_calibration`)."""
     from omegaconf import OmegaConf
 
-    from forcevision.inference.backends import TorchBackend, onnx_where_asked
+    from forcevision.inference.backends import FrameConverter, TorchBackend, onnx_where_asked
     from forcevision.inference.int8_slots import split_precision, with_int8
+    from forcevision.inference.torch_slots import split_engines, torch_slot_runners
 
     precision = cfg.precision or module.provenance["extract_precision"]
     if OmegaConf.is_config(precision):
         precision = OmegaConf.to_container(precision)
     slots = {slot: enc.input_key for slot, enc in module.estimator.encoders.items()}
+    precision, engines = split_engines(precision)
     in_torch, int8 = split_precision(precision if isinstance(precision, Mapping) else str(precision), slots)
     torch_backend = TorchBackend(module, precision=in_torch, channels_last=bool(cfg.channels_last))
     backend: InferenceBackend = torch_backend
@@ -86,13 +88,32 @@ def stream_backend(module: Any, cfg: DictConfig, recording: Recording | None = N
 
         onnx_slots = list(cfg.onnx_slots) if cfg.get("onnx_slots") is not None else None
         backend = onnx_where_asked(torch_backend, OnnxBackend(cfg.onnx, threads=cfg.threads), onnx_slots)
-    if not int8:
+    if not int8 and not engines:
         return backend
     if recording is None:
         raise ValueError(
-            f"precision: int8 slot(s) {int8} are calibrated on frames of the recording; give recording="
+            f"precision: slot(s) {[*int8, *engines]} are calibrated on frames of the recording; give recording="
         )
-    return with_int8(backend, int8_calibration(module, cfg, recording, int8, torch_backend.points))
+    runners = int8_calibration(module, cfg, recording, int8, torch_backend.points) if int8 else {}
+    if engines:
+        frames = _calibration_frames(cfg, recording)
+        camera = _camera(recording, cfg, set(slots.values()), torch_backend.points)
+
+        def inputs(slot: str) -> torch.Tensor:
+            key = slots[slot]
+            convert = FrameConverter([key], torch_backend.points, **camera)
+            return torch.cat([convert(recording_frame(recording, int(i)))[key] for i in frames])
+
+        runners = {**runners, **torch_slot_runners(module.estimator.encoders, engines, inputs)}
+    return with_int8(backend, runners)
+
+
+def _calibration_frames(cfg: DictConfig, recording: Recording) -> np.ndarray:
+    """``int8_calibration_frames`` frame indices evenly spread over the replayed recording."""
+    from forcevision.inference.int8_slots import CALIBRATION_FRAMES
+
+    n = int(cfg.get("int8_calibration_frames") or CALIBRATION_FRAMES)
+    return np.linspace(0, len(recording) - 1, min(n, len(recording))).round().astype(np.int64)
 
 
 def int8_calibration(
@@ -103,10 +124,8 @@ def int8_calibration(
     them; kept in ``int8_cache_dir`` (null: quantised for this run only)."""
     from forcevision.inference.backends import FrameConverter
     from forcevision.inference.int8 import quantize_image_encoder
-    from forcevision.inference.int8_slots import CALIBRATION_FRAMES
 
-    n = int(cfg.get("int8_calibration_frames") or CALIBRATION_FRAMES)
-    picked = np.linspace(0, len(recording) - 1, min(n, len(recording))).round().astype(np.int64)
+    picked = _calibration_frames(cfg, recording)
     runners = {}
     for slot in slots:
         enc = module.estimator.encoders[slot]
@@ -115,6 +134,22 @@ def int8_calibration(
         frames = torch.cat([convert(recording_frame(recording, int(i)))[enc.input_key] for i in picked])
         runners[slot] = quantize_image_encoder(enc, frames, cfg.get("int8_cache_dir"), threads=cfg.threads)
     return runners
+
+
+def _camera(recording: Recording, cfg: DictConfig, keys: set[str], points: Any) -> dict[str, Any]:
+    """What a frame's conversion needs beside the frame (``FrameConverter`` keywords): the rest depth and
+    rest image where ``keys`` read them (of ``rest_frames``), the intrinsics, depth scale and meta."""
+    from forcevision.data.deformation import REST_IMAGE_INPUTS
+    from forcevision.data.features import uses_rest_depth
+
+    needs_rest = any(uses_rest_depth(key, points) for key in keys - set(REST_IMAGE_INPUTS))
+    return {
+        "rest_depth": _rest_depth(recording, cfg.rest_frames) if needs_rest else None,
+        "rest_rgb": _rest_image(recording, cfg.rest_frames) if keys & set(REST_IMAGE_INPUTS) else None,
+        "intrinsics": recording.intrinsics,
+        "depth_scale": recording.depth_scale,
+        "meta": recording.meta,
+    }
 
 
 def _pipeline(backend: InferenceBackend, cfg: DictConfig, camera: Mapping[str, Any]) -> Any:
@@ -150,8 +185,7 @@ def run(cfg: DictConfig) -> int:
     keep_freed_memory()  # no page-fault storm from large activations re-mapped on every push
     from hydra.core.hydra_config import HydraConfig
 
-    from forcevision.data.deformation import REST_IMAGE_INPUTS
-    from forcevision.data.features import resolve_device, uses_rest_depth
+    from forcevision.data.features import resolve_device
     from forcevision.data.loading import load_recordings
     from forcevision.inference.checkpoint import load_checkpoint
     from forcevision.registry import discovery
@@ -163,15 +197,7 @@ def run(cfg: DictConfig) -> int:
     module = load_checkpoint(cfg.ckpt_path).to(resolve_device(str(cfg.device)))
     recording = _pick(load_recordings({"root": str(cfg.source)}), cfg.recording)
     backend = stream_backend(module, cfg, recording)
-    keys = set(backend.slots.values())
-    needs_rest = any(uses_rest_depth(key, backend.points) for key in keys - set(REST_IMAGE_INPUTS))
-    camera = {
-        "rest_depth": _rest_depth(recording, cfg.rest_frames) if needs_rest else None,
-        "rest_rgb": _rest_image(recording, cfg.rest_frames) if keys & set(REST_IMAGE_INPUTS) else None,
-        "intrinsics": recording.intrinsics,
-        "depth_scale": recording.depth_scale,
-        "meta": recording.meta,
-    }
+    camera = _camera(recording, cfg, set(backend.slots.values()), backend.points)
     pipeline = _pipeline(backend, cfg, camera) if cfg.get("pipeline") else None
     predictor = pipeline.predictor if pipeline else StreamingPredictor(backend, cfg.lookahead, **camera)
     n = len(recording) if cfg.max_frames is None else min(int(cfg.max_frames), len(recording))

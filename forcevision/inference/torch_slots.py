@@ -17,13 +17,39 @@ plugs into a backend with :func:`~forcevision.inference.int8_slots.with_int8`'s 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import torch
 from torch import Tensor, nn
 
-__all__ = ["TorchSlotRunner", "compiled_encoder", "quantisable_form", "torch_int8_encoder"]
+__all__ = [
+    "ENGINES",
+    "INDUCTOR",
+    "INT8_INDUCTOR",
+    "TorchSlotRunner",
+    "compiled_encoder",
+    "quantisable_form",
+    "split_engines",
+    "torch_int8_encoder",
+    "torch_slot_runners",
+]
+
+#: a slot's ``precision`` value for its encoder compiled by inductor, fp32
+INDUCTOR = "inductor"
+#: a slot's ``precision`` value for static int8 in torch (PT2E), compiled by inductor
+INT8_INDUCTOR = "int8-inductor"
+#: the per-slot precision values these runners serve
+ENGINES = (INDUCTOR, INT8_INDUCTOR)
+
+
+def split_engines(precision: Any) -> tuple[Any, dict[str, str]]:
+    """``(precision for the rest, {slot: engine})``: a per-slot precision's :data:`ENGINES` slots taken out
+    (run ``"32"`` in torch, their runner replaces them); a string precision has none."""
+    if not isinstance(precision, Mapping):
+        return precision, {}
+    engines = {str(s): str(v) for s, v in precision.items() if str(v) in ENGINES}
+    return {s: ("32" if s in engines else v) for s, v in precision.items()}, engines
 
 
 def quantisable_form(encoder: nn.Module) -> nn.Module:
@@ -102,3 +128,28 @@ def torch_int8_encoder(encoder: nn.Module, calibration: Tensor, batch: int | Non
         prepare_s=round(time.perf_counter() - started, 1),
     )
     return runner
+
+
+def torch_slot_runners(
+    encoders: Mapping[str, nn.Module], engines: Mapping[str, str], calibration: Callable[[str], Tensor]
+) -> dict[str, TorchSlotRunner]:
+    """A runner per slot of ``engines`` (slot → :data:`INDUCTOR` | :data:`INT8_INDUCTOR`), batch 1 as a
+    stream pushes frames: ``calibration(slot)`` gives its ``[N, ...]`` model inputs (int8: the activation
+    ranges; fp32: one warm-up call, so no streamed frame compiles). ``info["prepare_s"]``: building and
+    compiling it."""
+    runners: dict[str, TorchSlotRunner] = {}
+    for slot, engine in engines.items():
+        if slot not in encoders:
+            raise ValueError(f"precision.{slot}: no encoder slot {slot!r}; slots: {sorted(encoders)}")
+        if engine not in ENGINES:
+            raise ValueError(f"precision.{slot}: {engine!r} is not a torch engine; valid: {', '.join(ENGINES)}")
+        started = time.perf_counter()
+        inputs = calibration(slot)
+        if engine == INT8_INDUCTOR:
+            runner = torch_int8_encoder(encoders[slot], inputs, batch=1)
+        else:
+            runner = compiled_encoder(encoders[slot])
+            runner(inputs[:1])
+        runner.info["prepare_s"] = round(time.perf_counter() - started, 1)
+        runners[slot] = runner
+    return runners

@@ -88,3 +88,38 @@ def test_the_stream_configurations_name_torch_engines_and_resolve_them_as_given(
     assert compiled == ({"rgb": stream.INDUCTOR, "points": stream.INT8_INDUCTOR}, False, ())
     assert goals.precision_class(compiled[0]) == "int8"
     assert goals.precision_class({"rgb": stream.INDUCTOR}) == "fp32"
+
+
+def test_the_stream_command_runs_pointnet_as_torch_int8_calibrated_on_the_replayed_recording(tmp_path):
+    """``stream precision={points: int8-inductor}``: PointNet as a torch int8 runner calibrated on clouds of
+    the replayed recording's frames (its intrinsics), the head in torch; forces close to fp32's."""
+    from forcevision.inference.backends import SlotBackends
+    from forcevision.inference.replay import stream_backend
+    from forcevision.inference.stream import StreamingPredictor, recording_frame
+    from forcevision.lit.module import ForceLitModule
+    from forcevision.synth.generate import generate_recordings
+    from tests.conftest import compose_train
+
+    torch.manual_seed(0)
+    module = ForceLitModule(
+        model={
+            "encoders": {"points": {"name": "pointnet", "out_dim": 16}},
+            "fusion": {"name": "concat"},
+            "temporal": {"name": "tcn", "window": 3, "channels": [8], "kernels": [3]},
+        },
+        targets={"mean": 1.5, "std": 4.0, "max_abs_force": 60.0},
+        provenance={"points": {"n": 64}, "extract_precision": "32"},
+    ).eval()
+    rec = generate_recordings(n_recordings=1, frames=12, rgb_size=32, depth_size=24)[0]
+    base = ["ckpt_path=x", "source=x", "int8_calibration_frames=8"]
+    forces = {}
+    for precision in ("32", "{points: int8-inductor}"):
+        cfg = compose_train([*base, f"precision={precision}"], tmp_path / "stream", "stream")
+        backend = stream_backend(module, cfg, rec)
+        assert isinstance(backend, SlotBackends) == (precision != "32")
+        predictor = StreamingPredictor(backend, intrinsics=rec.intrinsics, depth_scale=rec.depth_scale)
+        out = [predictor.push(recording_frame(rec, i)) for i in range(len(rec))]
+        forces[precision] = np.array([p.force for p in out if p is not None])
+    got, fp32 = forces["{points: int8-inductor}"], forces["32"]
+    assert len(got) == len(fp32) > 0 and np.isfinite(got).all()
+    assert np.abs(got - fp32).max() <= 0.05 * 4.0  # 5 % of the target std (4 N)
