@@ -41,6 +41,7 @@ nav:
       - Performance: performance.md
   - Notes (the dated record):
       - Index: notes/index.md
+      - "Fine-tuning the image slot (2026-12-25)": notes/2026-12-25-image-slot-finetune.md
       - "The main job before its EMA (2026-12-24)": notes/2026-12-24-main-job-before-ema.md
       - "The package in layers (2026-12-24)": notes/2026-12-24-restructure.md
       - "Mondrian intervals become the default (2026-12-24)": notes/2026-12-24-mondrian-intervals.md
