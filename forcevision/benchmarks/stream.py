@@ -198,7 +198,7 @@ def backend_for(
     """A stream's backend of ``module``: torch at ``precision`` (a string or per slot), ``onnx_slots`` in
     onnxruntime (fp32 graphs from ``export()``, an export folder), ``int8`` slots (image encoders) as
     int8 graphs calibrated on ``frames`` (:func:`~forcevision.benchmarks.int8.bench_int8_runners`,
-    ``ort_threads`` threads), and :data:`TORCH_ENGINES` slots as inductor-compiled torch runners
+    ``ort_threads`` threads), and the torch engines' slots (:data:`INDUCTOR`, :data:`INT8_INDUCTOR`) as torch runners
     (:func:`bench_torch_runners`; ``intrinsics``: the recording's, for a points slot's calibration clouds).
     Returns the backend, the precision per slot (``int8`` where it runs so, the engine's name for a torch
     runner) and how the int8 graphs and runners were made (None without any)."""

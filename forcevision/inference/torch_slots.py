@@ -81,12 +81,6 @@ def compiled_encoder(encoder: nn.Module) -> TorchSlotRunner:
     return TorchSlotRunner(torch.compile(encoder.eval()), {"precision": "32", "engine": "inductor"})
 
 
-def _relative_difference(features: Tensor, reference: Tensor) -> float:
-    """Median over rows of ``||f − f_ref|| / ||f_ref||``."""
-    num = (features.float() - reference.float()).norm(dim=1)
-    return float((num / reference.float().norm(dim=1).clamp_min(1e-12)).median())
-
-
 def torch_int8_encoder(encoder: nn.Module, calibration: Tensor, batch: int | None = 1) -> TorchSlotRunner:
     """``encoder`` as static int8 in torch: exported (:func:`quantisable_form`) for inputs of ``batch``
     (None: any batch, which inductor compiles to slower loops: 1.6× PointNet's time at batch 1 here),
@@ -97,6 +91,8 @@ def torch_int8_encoder(encoder: nn.Module, calibration: Tensor, batch: int | Non
     compiled int8 module)."""
     from torchao.quantization.pt2e.quantize_pt2e import convert_pt2e, prepare_pt2e
     from torchao.quantization.pt2e.quantizer import x86_inductor_quantizer as x86
+
+    from forcevision.inference.int8 import relative_difference
 
     step = 2 if batch is None else int(batch)  # a dynamic batch is exported at 2: 1 would be a constant
     if step < 1 or calibration.ndim < 2 or len(calibration) < step:
@@ -124,7 +120,7 @@ def torch_int8_encoder(encoder: nn.Module, calibration: Tensor, batch: int | Non
     runner.info.update(
         batch=batch,
         calibration_inputs=sum(len(c) for c in chunks),
-        calibration_relative_difference=round(_relative_difference(features, reference), 6),
+        calibration_relative_difference=round(relative_difference(features.numpy(), reference.numpy()), 6),
         prepare_s=round(time.perf_counter() - started, 1),
     )
     return runner
@@ -142,7 +138,9 @@ def torch_slot_runners(
         if slot not in encoders:
             raise ValueError(f"precision.{slot}: no encoder slot {slot!r}; slots: {sorted(encoders)}")
         if engine not in ENGINES:
-            raise ValueError(f"precision.{slot}: {engine!r} is not a torch engine; valid: {', '.join(ENGINES)}")
+            raise ValueError(
+                f"precision.{slot}: {engine!r} is not a torch engine; valid: {', '.join(ENGINES)}"
+            )
         started = time.perf_counter()
         inputs = calibration(slot)
         if engine == INT8_INDUCTOR:
