@@ -86,6 +86,7 @@ def test_fine_tuning_augments_an_image_slots_training_batches_only():
 
     encoder = Images()
     module = FrameRegression(encoder, 1e-3, 0.0, 0.0, 1.0, JITTER)
+    module.log = lambda *args, **kwargs: None  # no trainer to log to here
     batch = {"rgb": _images(3), "force": torch.zeros(2)}
     torch.manual_seed(0)
     module.training_step(batch, 0)
