@@ -83,7 +83,7 @@ def compiled_encoder(encoder: nn.Module) -> TorchSlotRunner:
 
 def torch_int8_encoder(encoder: nn.Module, calibration: Tensor, batch: int | None = 1) -> TorchSlotRunner:
     """``encoder`` as static int8 in torch: exported (:func:`quantisable_form`) for inputs of ``batch``
-    (None: any batch, which inductor compiles to slower loops: 1.6× PointNet's time at batch 1 here),
+    (None: any batch, which inductor compiles to slower loops: VGG16 took 2–2.5× the time per frame here),
     quantised by PT2E (``X86InductorQuantizer``'s default: per-channel symmetric int8 weights, per-tensor
     uint8 activations) with activation ranges observed on ``calibration`` (``[N, ...]`` model inputs, in
     chunks of ``batch``; a last partial chunk is left out), compiled by inductor. ``info`` has the
