@@ -203,39 +203,39 @@ def _run_linear_mlp(layers: nn.ModuleList, h: Tensor, pool: bool) -> Tensor:
     return h.amax(dim=1) if pool else h
 
 
+class _LinearTNet(nn.Module):
+    """A :class:`TNet` with its shared MLP as ``nn.Linear`` layers (copies of its folded weights and FCs)."""
+
+    def __init__(self, tnet: TNet) -> None:
+        super().__init__()
+        self.k = tnet.k
+        self.mlp = _linear_mlp(tnet.mlp)
+        self.fc = copy.deepcopy(nn.Sequential(*tnet.fc, tnet.out))
+
+    def forward(self, h: Tensor) -> Tensor:
+        return self.fc(_run_linear_mlp(self.mlp, h, pool=True)).view(-1, self.k, self.k)
+
+
 class LinearPointNet(nn.Module):
     """A :class:`PointNetEncoder` in eval mode with each shared MLP as ``nn.Linear`` layers over ``[N, P, C]``
     points (BatchNorm folded): equal to the encoder's eval forward, in the form int8 quantisers (PT2E's
-    X86InductorQuantizer) annotate, where the folded ``addmm`` form stays in float."""
+    X86InductorQuantizer) annotate, where the folded ``addmm`` form stays in float. Every weight is a copy, so
+    quantising this one leaves the encoder as it was."""
 
     def __init__(self, encoder: PointNetEncoder) -> None:
         super().__init__()
-        self.in_channels = encoder.in_channels
-        self.input_mlp = _linear_mlp(encoder.input_tnet.mlp) if encoder.input_tnet is not None else None
-        self.input_fc = (
-            nn.Sequential(encoder.input_tnet.fc, encoder.input_tnet.out) if encoder.input_tnet else None
-        )
+        self.input_tnet = _LinearTNet(encoder.input_tnet) if encoder.input_tnet is not None else None
         self.mlp1 = _linear_mlp(encoder.mlp1)
-        self.feature_mlp = _linear_mlp(encoder.feature_tnet.mlp) if encoder.feature_tnet is not None else None
-        self.feature_fc = (
-            nn.Sequential(encoder.feature_tnet.fc, encoder.feature_tnet.out) if encoder.feature_tnet else None
-        )
+        self.feature_tnet = _LinearTNet(encoder.feature_tnet) if encoder.feature_tnet is not None else None
         self.mlp2 = _linear_mlp(encoder.mlp2)
-        self.fc = encoder.fc
-        # copies of the encoder's modules, so quantising this one leaves the encoder as it was
-        for name in ("input_fc", "feature_fc", "fc"):
-            if getattr(self, name) is not None:
-                setattr(self, name, copy.deepcopy(getattr(self, name)))
+        self.fc = copy.deepcopy(encoder.fc)
 
     def forward(self, x: Tensor) -> Tensor:
         h = x.float()
-        if self.input_mlp is not None and self.input_fc is not None:
+        if self.input_tnet is not None:  # the spatial transform acts on x, y, z only
             xyz = h[..., :3]
-            transform = self.input_fc(_run_linear_mlp(self.input_mlp, xyz, pool=True)).view(-1, 3, 3)
-            h = torch.cat([torch.bmm(xyz, transform), h[..., 3:]], dim=-1)
+            h = torch.cat([torch.bmm(xyz, self.input_tnet(xyz)), h[..., 3:]], dim=-1)
         h = _run_linear_mlp(self.mlp1, h, pool=False)
-        if self.feature_mlp is not None and self.feature_fc is not None:
-            k = h.shape[-1]
-            transform = self.feature_fc(_run_linear_mlp(self.feature_mlp, h, pool=True)).view(-1, k, k)
-            h = torch.bmm(h, transform)
+        if self.feature_tnet is not None:
+            h = torch.bmm(h, self.feature_tnet(h))
         return self.fc(_run_linear_mlp(self.mlp2, h, pool=True))
